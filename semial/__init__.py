@@ -1,0 +1,1 @@
+"""semial: semi-supervised active learning with adaptive informative path planning."""

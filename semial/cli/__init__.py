@@ -1,0 +1,40 @@
+"""The ``semial`` command line: one entry point, sub-commands per task.
+
+Heavy libraries are imported inside the commands, so ``semial --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+from semial.cli import demo as demo_cmds
+from semial.cli import scene as scene_cmds
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="semial",
+    help="Semi-supervised active learning of robot vision with informative path planning.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(scene_cmds.app, name="scene")
+app.command("demo")(demo_cmds.demo)
+
+
+class UserError(Exception):
+    """Raised by commands for a problem the user can fix; printed without a traceback."""
+
+
+def main() -> None:
+    # Spinning OpenBLAS threads halve ray-casting speed; set before numpy is imported.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        app()
+    except (ValueError, OSError, KeyError, UserError) as err:
+        typer.secho(f"error: {err}", fg="red", err=True)
+        sys.exit(2)

@@ -1,0 +1,82 @@
+"""``semial scene``: build, inspect and render scenes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="Build, import, inspect and render scenes.", no_args_is_help=True)
+build_app = typer.Typer(help="Build a scene procedurally.", no_args_is_help=True)
+app.add_typer(build_app, name="build")
+
+
+def parse_pose(text: str) -> tuple[float, ...]:
+    """'X,Y,Z[,YAW,PITCH]' -> floats (metres, degrees)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"pose {text!r} is not numbers; use X,Y,Z[,YAW,PITCH]") from None
+    if len(values) not in (3, 4, 5):
+        raise typer.BadParameter(f"pose {text!r} needs 3 to 5 values: X,Y,Z[,YAW,PITCH]")
+    return values
+
+
+@build_app.command("town")
+def build_town(
+    out: Annotated[Path, typer.Option(help="Scene folder to write.")],
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    size: Annotated[float, typer.Option(help="Side length in metres (100..1000).")] = 300.0,
+    style: Annotated[str, typer.Option(help="Look of the town, e.g. source or target.")] = "target",
+    gsd: Annotated[float, typer.Option(help="Ground sample distance, m/px.")] = 0.3,
+) -> None:
+    """Generate a procedural town and save it as a scene folder."""
+    from sim3d.town import TownConfig
+
+    scene = TownConfig(size_m=size, gsd=gsd, seed=seed, style=style).build()
+    scene.save(out)
+    typer.echo(f"wrote {out} ({scene.shape[1]} x {scene.shape[0]} px at {scene.gsd} m/px)")
+    _print_info(scene)
+
+
+@app.command("info")
+def info(folder: Annotated[Path, typer.Argument(help="A scene folder.")]) -> None:
+    """Print size, GSD, class fractions and height range of a scene."""
+    from sim3d.scene import Scene
+
+    _print_info(Scene.load(folder))
+
+
+def _print_info(scene) -> None:
+    sx, sy = scene.size_m
+    lo, hi = scene.height_range
+    typer.echo(f"scene {scene.name}: {sx:.1f} x {sy:.1f} m, {scene.shape[1]} x {scene.shape[0]} px")
+    typer.echo(f"gsd {scene.gsd} m/px, heights {lo:.2f} .. {hi:.2f} m")
+    typer.echo(f"ignored pixels {100 * scene.ignore_fraction():.1f} %")
+    for name, frac in scene.class_fractions().items():
+        typer.echo(f"  {name:<16} {100 * frac:5.1f} %")
+
+
+@app.command("render")
+def render(
+    folder: Annotated[Path, typer.Argument(help="A scene folder.")],
+    pose: Annotated[str, typer.Option(help="Camera pose X,Y,Z[,YAW,PITCH] (m, degrees).")],
+    out: Annotated[Path, typer.Option(help="Folder for rgb.png, depth.npy/png, labels.png.")],
+    width: Annotated[int, typer.Option(help="Image width, px.")] = 400,
+    height: Annotated[int, typer.Option(help="Image height, px.")] = 400,
+    fov: Annotated[float, typer.Option(help="Horizontal field of view, degrees.")] = 90.0,
+) -> None:
+    """Render one RGB-D + label frame of a scene from a pose."""
+    from sim3d.camera import Intrinsics, camera_pose
+    from sim3d.images import save_frame
+    from sim3d.render import Renderer
+    from sim3d.scene import Scene
+
+    values = parse_pose(pose)
+    scene = Scene.load(folder)
+    intrinsics = Intrinsics.from_fov(width, height, fov)
+    frame = Renderer(scene).render(camera_pose(*values), intrinsics)
+    save_frame(frame, out, scene.classes)
+    valid = frame.valid.mean() * 100
+    typer.echo(f"wrote {out}/rgb.png, depth.npy, depth.png, labels.png ({valid:.0f} % valid)")

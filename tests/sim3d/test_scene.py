@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from sim3d.classes import POTSDAM
+from sim3d.scene import Scene, SceneError
+from tests.fixtures import make_scene
+
+
+def test_geometry_and_pixel_convention():
+    s = make_scene()
+    assert s.size_m == (15.0, 10.0)
+    # Row 0 is the northern edge: pixel (0, 0) is centred at (0.25, 9.75).
+    x, y = s.to_xy(0, 0)
+    assert (x, y) == (0.25, 9.75)
+    col, row = s.to_pixel(x, y)
+    assert (col, row) == (0.0, 0.0)
+    # The building occupies rows 5..9, cols 5..9 -> x 2.5..5, y 5..7.5.
+    assert s.height_at(3.0, 6.0) == 12.0
+    assert s.height_at(10.0, 2.0) == 0.0
+    assert s.height_range == (0.0, 12.0)
+
+
+def test_class_fractions_exclude_ignore():
+    s = make_scene()
+    fr = s.class_fractions()
+    labelled = 20 * 30 - 1
+    assert fr["building"] == pytest.approx(25 / labelled)
+    assert fr["impervious"] == pytest.approx((labelled - 25) / labelled)
+    assert sum(fr.values()) == pytest.approx(1.0)
+    assert s.ignore_fraction() == pytest.approx(1 / 600)
+
+
+def test_nan_dsm_is_refused_with_count():
+    s = make_scene()
+    dsm = s.dsm.copy()
+    dsm[1, 1:4] = np.nan
+    with pytest.raises(SceneError, match="3 non-finite"):
+        Scene(s.rgb, dsm, s.labels, s.gsd)
+
+
+def test_mismatched_shapes_are_refused():
+    s = make_scene()
+    with pytest.raises(SceneError, match="differ in shape"):
+        Scene(s.rgb, s.dsm[:-1], s.labels, s.gsd)
+
+
+def test_unknown_label_ids_and_bad_gsd_are_refused():
+    s = make_scene()
+    labels = s.labels.copy()
+    labels[3, 3] = 9
+    with pytest.raises(SceneError, match=r"ids \[9\]"):
+        Scene(s.rgb, s.dsm, labels, s.gsd)
+    with pytest.raises(SceneError, match="gsd"):
+        Scene(s.rgb, s.dsm, s.labels, 0.0)
+
+
+def test_save_load_roundtrip(tmp_path):
+    s = make_scene()
+    s.save(tmp_path / "scene")
+    t = Scene.load(tmp_path / "scene")
+    np.testing.assert_array_equal(t.rgb, s.rgb)
+    np.testing.assert_array_equal(t.dsm, s.dsm)
+    np.testing.assert_array_equal(t.labels, s.labels)
+    assert t.gsd == s.gsd and t.name == "tiny" and t.classes == POTSDAM
+
+
+def test_load_missing_folder_says_what_to_do(tmp_path):
+    with pytest.raises(SceneError, match="semial scene build"):
+        Scene.load(tmp_path / "nope")
+    (tmp_path / "half").mkdir()
+    (tmp_path / "half" / "scene.toml").write_text("gsd = 0.5\n")
+    with pytest.raises(SceneError, match="lacks"):
+        Scene.load(tmp_path / "half")
+
+
+def test_split_is_disjoint_and_covers():
+    s = make_scene()
+    train, test = s.split(0.2)
+    assert train.shape[1] + test.shape[1] == s.shape[1]
+    assert train.meta["offset_m"] == [0.0, 0.0]
+    assert test.meta["offset_m"] == [12.0, 0.0]
+    np.testing.assert_array_equal(test.rgb, s.rgb[:, 24:])
+    with pytest.raises(SceneError):
+        s.crop(100, 100, 120, 120)
