@@ -1,0 +1,3 @@
+from semial.cli import main
+
+main()
