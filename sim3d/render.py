@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 
-from sim3d.camera import CameraError, Intrinsics, ray_directions
+from sim3d.camera import CameraError, Intrinsics
 from sim3d.classes import IGNORE
 from sim3d.mesh import terrain_mesh
 from sim3d.scene import Scene
@@ -92,18 +92,31 @@ class Renderer:
     def cast(self, poses: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
         """Ray cast only: poses (P, 4, 4) -> (depth (P, H, W) float32 with inf for misses,
         hit points (P, H, W, 3) float32 scene metres)."""
+        rays, depth = self._cast_rays(poses, intrinsics)
+        with np.errstate(invalid="ignore"):
+            points = rays[..., :3] + depth.reshape(len(depth), -1, 1) * rays[..., 3:]
+        return depth, points.reshape(*depth.shape, 3)
+
+    def _cast_rays(
+        self, poses: np.ndarray, intrinsics: Intrinsics
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(rays (P, H*W, 6) float32 origin + direction, depth (P, H, W) float32)."""
         poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
-        d_cam = ray_directions(intrinsics).reshape(-1, 3)
-        n = d_cam.shape[0]
-        rays = np.empty((len(poses), n, 6), np.float32)
+        k = o3d.core.Tensor(intrinsics.matrix)
+        # Open3D builds pinhole rays in C++ through pixel centres with camera-frame z = 1,
+        # exactly as sim3d.camera.ray_directions, so t_hit is the z-depth.
+        rays = np.empty((len(poses), intrinsics.height * intrinsics.width, 6), np.float32)
         for i, pose in enumerate(poses):
-            rays[i, :, :3] = pose[:3, 3]
-            rays[i, :, 3:] = d_cam @ pose[:3, :3].T.astype(np.float32)
+            rays[i] = (
+                o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+                    k, o3d.core.Tensor(_world_to_camera(pose)), intrinsics.width, intrinsics.height
+                )
+                .numpy()
+                .reshape(-1, 6)
+            )
         hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
-        depth = hits["t_hit"].numpy().reshape(len(poses), n)
-        points = rays[..., :3] + depth[..., None] * rays[..., 3:]
-        shape = (len(poses), intrinsics.height, intrinsics.width)
-        return depth.reshape(shape), points.reshape(*shape, 3)
+        depth = hits["t_hit"].numpy().reshape(len(poses), intrinsics.height, intrinsics.width)
+        return rays, depth
 
     def render(
         self,
@@ -128,19 +141,28 @@ class Renderer:
             self.check_pose(pose)
         if noise is not None and noise.enabled and rng is None:
             raise ValueError("sensor noise needs a seeded rng: pass rng=np.random.default_rng(s)")
-        depth_all, points_all = self.cast(poses, intrinsics)
+        rays_all, depth_all = self._cast_rays(poses, intrinsics)
         scene = self.scene
+        h, sx, sy = scene.shape[0], *scene.size_m
         frames = []
-        for pose, depth, points in zip(poses, depth_all, points_all, strict=True):
-            valid = np.isfinite(depth) & scene.contains(points[..., 0], points[..., 1])
-            col, row = scene.to_pixel(points[..., 0], points[..., 1])
-            col = np.where(valid, col, 0).astype(np.float32)
-            row = np.where(valid, row, 0).astype(np.float32)
+        for pose, rays, depth in zip(poses, rays_all, depth_all, strict=True):
+            depth_flat = depth.reshape(-1)
+            with np.errstate(invalid="ignore"):  # misses: inf * 0 in a level ray
+                x = rays[:, 0] + depth_flat * rays[:, 3]
+                y = rays[:, 1] + depth_flat * rays[:, 4]
+            valid = np.isfinite(depth_flat) & (x >= 0) & (x <= sx) & (y >= 0) & (y <= sy)
+            # Hit position -> continuous pixel coordinates (see Scene.to_pixel); misses are
+            # sent to pixel (0, 0) and masked below.
+            col = np.where(valid, x / scene.gsd - 0.5, 0).astype(np.float32).reshape(depth.shape)
+            row = (
+                np.where(valid, h - y / scene.gsd - 0.5, 0).astype(np.float32).reshape(depth.shape)
+            )
+            valid = valid.reshape(depth.shape)
             rgb = cv2.remap(scene.rgb, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             labels = cv2.remap(
                 scene.labels, col, row, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
             )
-            depth = np.where(valid, depth, np.nan).astype(np.float32)
+            depth = np.where(valid, depth, np.float32(np.nan))
             if noise is not None and noise.enabled:
                 rgb, depth = _add_noise(rgb, depth, noise, rng)
             rgb[~valid] = 0
@@ -159,3 +181,11 @@ def _add_noise(
     if np.any(sigma):
         depth = (depth + rng.normal(0.0, 1.0, depth.shape) * sigma).astype(np.float32)
     return rgb, depth
+
+
+def _world_to_camera(pose: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid T_world_cam (4, 4), without a LAPACK call."""
+    inv = np.eye(4)
+    inv[:3, :3] = pose[:3, :3].T
+    inv[:3, 3] = -pose[:3, :3].T @ pose[:3, 3]
+    return inv
