@@ -1,0 +1,67 @@
+"""Planners: where the UAV flies next, and collision-free legs between waypoints.
+
+``PLANNERS`` maps a planner's name to its config class; configs are saved as plain data
+and loaded back through it (``planner_config(name, **fields)``). To add a planner, write
+``semial/planning/<name>.py`` with a ``<Name>Config`` (frozen dataclass with ``name``,
+``uses_map`` and ``build(ctx)``) and a planner obeying :class:`~semial.planning.base.Planner`,
+then add it to the table below: the conformance tests pick it up from there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from semial.planning.base import (
+    Planner,
+    PlannerConfig,
+    PlanningContext,
+    StartError,
+    check_start,
+)
+from semial.planning.coverage import CoverageConfig, CoveragePlanner
+from semial.planning.paths import (
+    Leg,
+    LegPlanner,
+    NoPathError,
+    PathPlannerConfig,
+    PathPlanningError,
+)
+
+__all__ = [
+    "PLANNERS",
+    "CoverageConfig",
+    "CoveragePlanner",
+    "Leg",
+    "LegPlanner",
+    "NoPathError",
+    "PathPlannerConfig",
+    "PathPlanningError",
+    "Planner",
+    "PlannerConfig",
+    "PlanningContext",
+    "StartError",
+    "check_start",
+    "planner_config",
+]
+
+PLANNERS: dict[str, type] = {
+    "coverage": CoverageConfig,
+}
+"""Planner name -> config class."""
+
+
+def planner_config(name: str, **overrides: object) -> PlannerConfig:
+    """The config of planner ``name`` with its defaults, some fields replaced by ``overrides``."""
+    try:
+        cls = PLANNERS[name]
+    except KeyError:
+        raise PathPlanningError(
+            f"unknown planner {name!r}; known planners are {sorted(PLANNERS)}"
+        ) from None
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise PathPlanningError(
+            f"planner {name!r} has no fields {unknown}; its fields are {sorted(fields)}"
+        )
+    return cls(**overrides)
