@@ -7,9 +7,12 @@ from typing import Annotated
 
 import typer
 
+from semial.cli.scene_import import import_app
+
 app = typer.Typer(help="Build, import, inspect and render scenes.", no_args_is_help=True)
 build_app = typer.Typer(help="Build a scene procedurally.", no_args_is_help=True)
 app.add_typer(build_app, name="build")
+app.add_typer(import_app, name="import")
 
 
 def parse_pose(text: str) -> tuple[float, ...]:

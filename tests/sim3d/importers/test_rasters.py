@@ -1,0 +1,179 @@
+"""Orthophoto + DSM (+ labels) rasters: hand-made GeoTIFFs written into tmp_path."""
+
+import numpy as np
+import pytest
+import tifffile
+from typer.testing import CliRunner
+
+from sim3d.classes import IGNORE
+from sim3d.importers import RastersConfig, SceneImportError, read_raster
+from sim3d.scene import Scene
+
+X0, Y0 = 1000.0, 2005.0  # north-west corner, CRS metres
+
+
+def geotiff(path, data, gsd, x0=X0, y0=Y0, nodata=None, epsg=None):
+    """Write ``data`` with ModelPixelScale / ModelTiepoint (+ GDAL no-data, EPSG) tags."""
+    tags = [
+        (33550, "d", 3, (gsd, gsd, 0.0), False),
+        (33922, "d", 6, (0.0, 0.0, 0.0, x0, y0, 0.0), False),
+    ]
+    if nodata is not None:
+        tags.append((42113, "s", 0, str(nodata), False))
+    if epsg is not None:
+        tags.append((34735, "H", 8, (1, 1, 0, 1, 3072, 0, 1, epsg), False))
+    tifffile.imwrite(path, data, extratags=tags)
+    return path
+
+
+def plane(h, w, gsd, x0=X0, y0=Y0):
+    """z = 0.1 x + 0.2 y - const at the pixel centres (CRS metres) -> (h, w) float32."""
+    x = x0 + (np.arange(w) + 0.5) * gsd
+    y = y0 - (np.arange(h) + 0.5) * gsd
+    return (0.1 * (x[None] - X0) + 0.2 * (y[:, None] - 2000.0) + 50.0).astype(np.float32)
+
+
+@pytest.fixture
+def ortho(tmp_path):
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    rgb[..., 1] = 120
+    return geotiff(tmp_path / "odm_orthophoto.tif", rgb, 0.25, epsg=32632)
+
+
+def test_geotiff_tags_read(ortho):
+    r = read_raster(ortho)
+    assert r.geo is not None
+    assert (r.geo.x0, r.geo.y0, r.geo.gsd_x, r.geo.gsd_y) == (X0, Y0, 0.25, 0.25)
+    assert r.geo.crs == "EPSG:32632"
+    assert r.geo.bounds(r.shape) == (1000.0, 2000.0, 1007.5, 2005.0)
+
+
+def test_same_grid_import_reads_gsd_and_origin(tmp_path, ortho):
+    dsm = geotiff(tmp_path / "dsm.tif", plane(20, 30, 0.25), 0.25)
+    scene = RastersConfig(ortho, dsm, shift_ground=False).build()
+    assert scene.shape == (20, 30)
+    assert scene.gsd == 0.25
+    assert scene.size_m == (7.5, 5.0)
+    assert scene.meta["origin_crs_m"] == [1000.0, 2000.0]  # the south-west corner
+    assert scene.meta["crs"] == "EPSG:32632"
+    np.testing.assert_allclose(scene.dsm, plane(20, 30, 0.25), atol=1e-5)
+    assert scene.ignore_fraction() == 1.0  # no label raster given
+
+
+def test_mismatched_dsm_resampled_to_the_ortho_grid(tmp_path, ortho):
+    # Half the resolution over the same area: bilinear on a plane is exact inside.
+    dsm = geotiff(tmp_path / "dsm.tif", plane(10, 15, 0.5), 0.5)
+    scene = RastersConfig(ortho, dsm).build()
+    assert scene.shape == (20, 30)
+    shift = scene.meta["height_shift_m"]
+    assert scene.meta["dsm_resampled"] == "georeferenced"
+    np.testing.assert_allclose(
+        scene.dsm[1:-1, 1:-1] + shift, plane(20, 30, 0.25)[1:-1, 1:-1], atol=1e-3
+    )
+
+
+def test_dsm_smaller_than_ortho_leaves_nodata_as_ignore(tmp_path, ortho):
+    # The DSM covers only the western half: the eastern half is no-data -> ignore.
+    dsm = geotiff(tmp_path / "dsm.tif", plane(20, 15, 0.25), 0.25)
+    labels = np.ones((20, 30), np.uint8)
+    lab = geotiff(tmp_path / "labels.tif", labels, 0.25)
+    scene = RastersConfig(ortho, dsm, labels=lab).build()
+    assert np.all(scene.labels[:, :15] == 1)
+    assert np.all(scene.labels[:, 15:] == IGNORE)
+    assert np.isfinite(scene.dsm).all()
+
+
+def test_nodata_values_become_ignore(tmp_path, ortho):
+    z = plane(20, 30, 0.25)
+    z[4:6, 7:9] = -32767.0
+    z[10, 10] = np.nan
+    dsm = geotiff(tmp_path / "dsm.tif", z, 0.25, nodata=-32767)
+    lab = np.full((20, 30), 3, np.uint8)
+    lab[0, :] = 7  # the label file's own no-data value
+    labels = geotiff(tmp_path / "labels.tif", lab, 0.25, nodata=7)
+    scene = RastersConfig(ortho, dsm, labels=labels).build()
+    assert np.all(scene.labels[4:6, 7:9] == IGNORE) and scene.labels[10, 10] == IGNORE
+    assert np.all(scene.labels[0] == IGNORE)
+    assert np.count_nonzero(scene.labels == 3) == 20 * 30 - 30 - 5
+    # Holes filled from their neighbours: close to the plane, not -32767.
+    shift = scene.meta["height_shift_m"]
+    assert abs(scene.dsm[5, 8] + shift - z[5, 9]) < 0.5
+
+
+def test_rgba_alpha_and_colour_labels(tmp_path):
+    rgba = np.full((6, 8, 4), 255, np.uint8)
+    rgba[:, :2, 3] = 0  # transparent = outside the survey
+    ortho = geotiff(tmp_path / "o.tif", rgba, 0.1)
+    dsm = geotiff(tmp_path / "d.tif", np.zeros((6, 8), np.float32), 0.1)
+    colours = np.zeros((6, 8, 3), np.uint8)
+    colours[:] = (0, 0, 255)  # building
+    colours[0, 5] = (0, 0, 0)  # boundary
+    labels = tmp_path / "l.tif"
+    tifffile.imwrite(labels, colours)
+    scene = RastersConfig(ortho, dsm, labels=labels).build()
+    assert np.all(scene.labels[:, :2] == IGNORE)
+    assert scene.labels[0, 5] == IGNORE
+    assert np.count_nonzero(scene.labels == 1) == 6 * 6 - 1
+
+
+def test_png_and_npy_need_a_gsd(tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "rgb.png"), np.full((10, 12, 3), 90, np.uint8))
+    np.save(tmp_path / "dsm.npy", np.full((5, 6), 3.0, np.float32))
+    with pytest.raises(SceneImportError, match="no GeoTIFF georeference; pass its ground"):
+        RastersConfig(tmp_path / "rgb.png", tmp_path / "dsm.npy").build()
+    scene = RastersConfig(tmp_path / "rgb.png", tmp_path / "dsm.npy", gsd=0.2).build()
+    assert scene.shape == (10, 12) and scene.gsd == 0.2
+    assert "origin_crs_m" not in scene.meta
+    assert scene.meta["dsm_resampled"] == "stretched to the orthophoto's extent"
+    np.testing.assert_allclose(scene.dsm + scene.meta["height_shift_m"], 3.0)
+
+
+def test_label_raster_of_another_size_is_refused(tmp_path, ortho):
+    dsm = geotiff(tmp_path / "dsm.tif", plane(20, 30, 0.25), 0.25)
+    labels = geotiff(tmp_path / "labels.tif", np.zeros((10, 15), np.uint8), 0.5)
+    with pytest.raises(SceneImportError, match=r"is 15 x 10 px but the orthophoto is 30 x 20"):
+        RastersConfig(ortho, dsm, labels=labels).build()
+
+
+def test_label_ids_outside_the_table_are_refused(tmp_path, ortho):
+    dsm = geotiff(tmp_path / "dsm.tif", plane(20, 30, 0.25), 0.25)
+    lab = np.zeros((20, 30), np.uint8)
+    lab[0, 0] = 9
+    labels = geotiff(tmp_path / "labels.tif", lab, 0.25)
+    with pytest.raises(SceneImportError, match=r"holds ids 9 \(1 px\)"):
+        RastersConfig(ortho, dsm, labels=labels).build()
+
+
+def test_unreadable_and_missing_files(tmp_path, ortho):
+    bad = tmp_path / "dsm.tif"
+    bad.write_bytes(b"this is not a tiff")
+    with pytest.raises(SceneImportError, match=r"cannot read .*dsm.tif as a TIFF"):
+        RastersConfig(ortho, bad).build()
+    with pytest.raises(SceneImportError, match="does not exist"):
+        RastersConfig(ortho, tmp_path / "nope.tif").build()
+    with pytest.raises(SceneImportError, match="unsupported raster format '.xyz'"):
+        (tmp_path / "a.xyz").write_text("1 2 3")
+        RastersConfig(ortho, tmp_path / "a.xyz").build()
+
+
+def test_dsm_outside_the_ortho_is_refused(tmp_path, ortho):
+    dsm = geotiff(tmp_path / "dsm.tif", plane(20, 30, 0.5), 0.5, x0=5000.0)
+    with pytest.raises(SceneImportError, match="does not overlap"):
+        RastersConfig(ortho, dsm).build()
+
+
+def test_cli_import_rasters(tmp_path, ortho):
+    from semial.cli import app
+
+    dsm = geotiff(tmp_path / "dsm.tif", plane(10, 15, 0.5), 0.5)
+    out = tmp_path / "scene"
+    result = CliRunner().invoke(
+        app, ["scene", "import", "rasters", "--rgb", str(ortho), "--dsm", str(dsm),
+              "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    assert "7.5 x 5.0 m" in result.output
+    scene = Scene.load(out)
+    assert scene.shape == (20, 30) and scene.meta["origin_crs_m"] == [1000.0, 2000.0]
