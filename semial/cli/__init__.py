@@ -11,6 +11,7 @@ import sys
 import typer
 
 from semial.cli import demo as demo_cmds
+from semial.cli import learn as learn_cmds
 from semial.cli import scene as scene_cmds
 
 __all__ = ["app", "main"]
@@ -24,6 +25,9 @@ app = typer.Typer(
 )
 app.add_typer(scene_cmds.app, name="scene")
 app.command("demo")(demo_cmds.demo)
+app.command("pretrain")(learn_cmds.pretrain)
+app.command("campaign")(learn_cmds.campaign)
+app.command("report")(learn_cmds.report)
 
 
 class UserError(Exception):

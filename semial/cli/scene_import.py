@@ -65,9 +65,16 @@ def import_potsdam(
     from sim3d.importers import PotsdamConfig, parse_tiles
 
     config = PotsdamConfig(
-        folder=folder, tiles=parse_tiles(tiles), name=name,
-        **_given(heights=heights, ndsm_scale_m=ndsm_scale, downscale=downscale,
-                 labels_dir=labels_dir, colour_tolerance=colour_tolerance),
+        folder=folder,
+        tiles=parse_tiles(tiles),
+        name=name,
+        **_given(
+            heights=heights,
+            ndsm_scale_m=ndsm_scale,
+            downscale=downscale,
+            labels_dir=labels_dir,
+            colour_tolerance=colour_tolerance,
+        ),
     )
     _save(config.build(), out)
 
@@ -111,7 +118,11 @@ def import_pointcloud(
     from sim3d.importers import PointCloudConfig
 
     config = PointCloudConfig(
-        paths=tuple(files), gsd=gsd, rgb=rgb, bounds=_parse_bounds(bounds), name=name,
+        paths=tuple(files),
+        gsd=gsd,
+        rgb=rgb,
+        bounds=_parse_bounds(bounds),
+        name=name,
         **_given(fill_radius_px=fill_radius, style=style, seed=seed),
     )
     _save(config.build(), out)

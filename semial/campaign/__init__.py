@@ -1,0 +1,32 @@
+"""Missions and campaigns: the full active-learning loop, its configs and run folders."""
+
+from semial.campaign.campaign import CampaignResult, run_campaign
+from semial.campaign.config import (
+    PRESETS,
+    STRATEGIES,
+    CampaignConfig,
+    EvaluationConfig,
+    LabellingConfig,
+    MissionConfig,
+    PretrainConfig,
+    campaign_preset,
+    with_overrides,
+)
+from semial.campaign.run_folder import METRICS_COLUMNS, RunFolder, RunFolderError
+
+__all__ = [
+    "METRICS_COLUMNS",
+    "PRESETS",
+    "STRATEGIES",
+    "CampaignConfig",
+    "CampaignResult",
+    "EvaluationConfig",
+    "LabellingConfig",
+    "MissionConfig",
+    "PretrainConfig",
+    "RunFolder",
+    "RunFolderError",
+    "campaign_preset",
+    "run_campaign",
+    "with_overrides",
+]

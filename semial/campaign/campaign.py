@@ -1,0 +1,291 @@
+"""A campaign: M missions, each followed by labelling, re-training, re-fusing all stored
+images into a fresh map with the new model (the informed map prior), and evaluation on a
+held-out test area that is never flown.
+
+Same config and seed, same results, also across ``--resume``: every random draw of mission
+m comes from generators seeded by (seed, m), and the model and map a mission starts from
+are the ones written to the run folder by the mission before.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+
+from semial.campaign.config import CampaignConfig
+from semial.campaign.frames import FrameStore
+from semial.campaign.labels import add_training_counts, label_by_human, training_set
+from semial.campaign.mission import MissionLog, Perception, fly_mission
+from semial.campaign.run_folder import RunFolder
+from semial.mapping import VoxelMap, load_map, save_map
+from semial.metrics import score
+from semial.model import ERFNet, load_checkpoint, save_checkpoint
+from semial.model.presets import MODEL_PRESETS
+from semial.planning import PlanningContext, planner_config
+from semial.pretrain import pretrained_checkpoint, random_poses, render_labelled_set
+from semial.training import LabelledSet, train
+from sim3d.camera import Intrinsics
+from sim3d.flight import FlightConfig
+from sim3d.recipes import resolve_scene
+from sim3d.render import Renderer
+from sim3d.scene import Scene
+
+__all__ = ["CampaignResult", "run_campaign"]
+
+TEST_SEED = 20_240_101
+"""Seed of the test poses: the same test images for every run seed and planner."""
+
+VALIDATE_EVERY = 5
+"""Every 5th labelled image is held out for early stopping (when there are at least 5)."""
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    run: Path
+    rows: list[dict]
+
+
+class _World:
+    """What a campaign needs from the scene, built once per process."""
+
+    def __init__(self, config: CampaignConfig) -> None:
+        scene = resolve_scene(config.scene)
+        self.scene = scene
+        self.area, self.test_area = scene.split(config.evaluation.test_fraction)
+        m = config.mission
+        self.intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
+        self.renderer = Renderer(self.area)
+        self.flight = FlightConfig()
+        self.ctx = PlanningContext.from_scene(self.area, self.flight, intrinsics=self.intrinsics)
+        sx, sy = self.area.size_m
+        self.start = np.array([m.start_xy[0] * sx, m.start_xy[1] * sy, m.altitude_m], np.float64)
+        rng = np.random.default_rng(TEST_SEED)
+        e = config.evaluation
+        poses = random_poses(self.test_area, e.num_images, (e.altitude_m, e.altitude_m), rng)
+        frames = Renderer(self.test_area).render_many(poses, self.intrinsics)
+        self.test_rgb = np.stack([f.rgb for f in frames])
+        self.test_labels = np.stack([f.labels for f in frames])
+
+    def empty_map(self, config: CampaignConfig) -> VoxelMap:
+        sx, sy = self.area.size_m
+        lo = np.array([0.0, 0.0, float(self.area.dsm.min()) - 2.0])
+        hi = np.array([sx, sy, self.flight.max_altitude_m])
+        return config.map.build(lo, hi, self.area.classes.num_classes)
+
+
+def _predictor(config: CampaignConfig, model: ERFNet):
+    preset = MODEL_PRESETS[config.model]
+    # Images are rendered at the network's resolution, so no resizing on the way in.
+    return replace(preset.inference, input_size=None).build(model)
+
+
+def _evaluate(config: CampaignConfig, world: _World, model: ERFNet) -> dict:
+    probs = _predictor(config, model)(world.test_rgb, seed=TEST_SEED).probs
+    s = score(world.test_labels, probs)
+    return {"miou": s.miou, "accuracy": s.accuracy, "ece": s.ece, "iou": list(s.iou)}
+
+
+def _planner(config: CampaignConfig, mission: int, ctx: PlanningContext):
+    options = dict(config.planner_options)
+    if config.planner == "coverage":
+        # The reference varies the coverage pattern between missions; without that every
+        # mission would collect the same images again.
+        options.setdefault("altitude_m", config.mission.altitude_m)
+        options.setdefault("start_corner", ("sw", "ne", "se", "nw")[mission % 4])
+        options.setdefault("orientation", ("x", "y")[(mission // 2) % 2])
+    return planner_config(config.planner, **options).build(ctx)
+
+
+def _split(data: LabelledSet) -> tuple[LabelledSet, LabelledSet | None]:
+    if len(data) < VALIDATE_EVERY:
+        return data, None
+    val = [i for i in range(len(data)) if i % VALIDATE_EVERY == VALIDATE_EVERY - 1]
+    rest = [i for i in range(len(data)) if i % VALIDATE_EVERY != VALIDATE_EVERY - 1]
+    return LabelledSet(data[i] for i in rest), LabelledSet(data[i] for i in val)
+
+
+def _refuse(vmap: VoxelMap, store: FrameStore, perceive: Perception, intrinsics, batch=16):
+    """Rebuild the map's belief and uncertainty from every stored frame."""
+    keys = store.keys()
+
+    def frames():
+        for start in range(0, len(keys), batch):
+            chunk = [store.load(k) for k in keys[start : start + batch]]
+            probs, unc = perceive(np.stack([f.rgb for f in chunk]))
+            for f, p, u in zip(chunk, probs, unc, strict=True):
+                yield f.depth, f.pose, intrinsics, p, u
+
+    vmap.recompute(frames())
+
+
+def run_campaign(
+    config: CampaignConfig | None,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None = None,
+    console: Console | None = None,
+) -> CampaignResult:
+    """Run (or resume) a campaign into the run folder ``out``; returns its metrics rows."""
+    console = console or Console(stderr=True, quiet=not progress)
+    # Everything that can fail on bad input is checked before the run folder is touched.
+    if config is None:
+        config = RunFolder.stored_config(out)
+    config.validate()
+    world = _World(config)
+    run = RunFolder.open(out, config, resume=resume, force=force)
+    preset = MODEL_PRESETS[config.model]
+    classes = world.scene.classes
+    k = classes.num_classes
+    store = FrameStore(run.root / "frames")
+    size = config.mission.image_size
+    p = config.pretrain
+    console.log(f"pre-trained model ({config.model} preset, {p.scene} scene)...")
+    pretrained = pretrained_checkpoint(
+        config.model,
+        p.scene,
+        image_size=size,
+        num_train=p.num_train,
+        num_val=p.num_val,
+        altitude_range_m=p.altitude_range_m,
+        epochs=p.epochs,
+        progress=progress,
+    )
+    strategy = config.labelling.strategy
+    done = run.completed
+    human: dict[str, np.ndarray] = {}
+    if done == 0:
+        model = load_checkpoint(pretrained, num_classes=k).model
+        if strategy == "self":
+            model = _self_warmup(config, world, model, run, progress)
+            save_checkpoint(
+                run.root / "checkpoints" / "warmup.pt",
+                model,
+                class_names=classes.names,
+                preset=config.model,
+            )
+        run.save_baseline(_evaluate(config, world, model))
+        vmap = world.empty_map(config)
+    else:
+        console.log(f"resuming after mission {done - 1}")
+        model = load_checkpoint(run.path("checkpoints", done - 1, ".pt"), num_classes=k).model
+        vmap = load_map(run.path("maps", done - 1, ".npz"))
+        for m in range(done):
+            data = run.load_arrays("labels", m)
+            human.update({key.replace("|", "/"): v for key, v in data.items()})
+    warm = run.state().get("warmup_cost", {"images": 0, "pixels": 0})
+    # Re-training starts from the pre-trained model (``self``: the warmed-up one).
+    base = run.root / "checkpoints" / "warmup.pt" if strategy == "self" else pretrained
+
+    rows = list(run.state()["missions"])
+    for m in range(done, config.missions):
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([config.seed, m])
+        ctx = replace(world.ctx, map=vmap)
+        perceive = Perception(_predictor(config, model), seed=config.seed * 1000 + m)
+        console.log(f"mission {m}: flying ({config.planner}, budget {config.mission.budget_s} s)")
+        log = fly_mission(
+            m,
+            ctx,
+            _planner(config, m, ctx),
+            world.renderer,
+            world.intrinsics,
+            perceive,
+            vmap,
+            store,
+            world.start,
+            config.mission.budget_s,
+            rng,
+            stream_interval_s=config.mission.stream_interval_s,
+            max_waypoints=config.mission.max_waypoints,
+            on_waypoint=None if on_waypoint is None else (lambda lg, m=m: on_waypoint(m, lg, vmap)),
+        )
+        new = label_by_human(store, log.frame_keys, config.labelling, k, rng)
+        add_training_counts(vmap, store, new, world.intrinsics)
+        human.update(new)
+        run.save_arrays("labels", m, **{key.replace("/", "|"): v for key, v in new.items()})
+
+        data = training_set(store, human, vmap, config.labelling, world.intrinsics, rng)
+        train_data, val_data = _split(data)
+        console.log(f"mission {m}: training on {len(train_data)} images")
+        if config.retrain == "pretrained":
+            model = load_checkpoint(base, num_classes=k).model
+        train_cfg = replace(
+            preset.training, epochs=config.epochs, image_size=None, seed=config.seed * 1000 + m
+        )
+        result = train(model, train_data, val_data, train_cfg, progress=progress)
+        save_checkpoint(
+            run.path("checkpoints", m, ".pt"),
+            model,
+            class_names=classes.names,
+            preset=config.model,
+            metadata={"train": result.to_dict()},
+        )
+
+        console.log(f"mission {m}: re-fusing {len(store.keys())} images with the new model")
+        _refuse(
+            vmap,
+            store,
+            Perception(_predictor(config, model), seed=config.seed * 1000 + m),
+            world.intrinsics,
+        )
+        save_map(vmap, run.path("maps", m, ".npz"))
+        run.save_arrays("paths", m, path=log.path_array(), waypoints=np.array(log.waypoints))
+
+        scores = _evaluate(config, world, model)
+        row = {
+            "mission": m,
+            "planner": config.planner,
+            "strategy": strategy,
+            "seed": config.seed,
+            "human_images": sum(1 for v in human.values() if (v != 255).any()) + warm["images"],
+            "human_pixels": int(sum(int((v != 255).sum()) for v in human.values()))
+            + warm["pixels"],
+            "pseudo_pixels": int(sum(s.count(2) for s in data)),
+            "train_images": len(train_data),
+            "miou": round(scores["miou"], 5),
+            "accuracy": round(scores["accuracy"], 5),
+            "ece": round(scores["ece"], 5),
+            "flight_time_s": round(log.flight_time_s, 2),
+            "wall_time_s": round(time.perf_counter() - t0, 2),
+            "images": log.num_images,
+            "iou": [round(v, 5) if v == v else None for v in scores["iou"]],
+        }
+        run.commit_mission(row)
+        rows.append(row)
+        console.log(
+            f"mission {m}: mIoU {row['miou']:.3f}, accuracy {row['accuracy']:.3f}, "
+            f"{row['human_images']} human images / {row['human_pixels']} px"
+        )
+    return CampaignResult(run.root, rows)
+
+
+def _self_warmup(
+    config: CampaignConfig, world: _World, model: ERFNet, run: RunFolder, progress: bool
+) -> ERFNet:
+    """``self`` strategy: adapt the pre-trained model on a few dense human-labelled images
+    of the flown area before the first mission (the reference's small in-domain set)."""
+    rng = np.random.default_rng([config.seed, 10_000])
+    n = config.labelling.self_warmup_images
+    alt = config.mission.altitude_m
+    poses = random_poses(world.area, n, (alt, alt), rng)
+    data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
+    preset = MODEL_PRESETS[config.model]
+    cfg = replace(preset.training, epochs=config.epochs, image_size=None, seed=config.seed)
+    train(model, data, None, cfg, progress=progress)
+    state = run.state()
+    cost = data.label_cost()
+    state["warmup_cost"] = {"images": cost.images, "pixels": cost.pixels}
+    run._write_state(state)
+    return model
+
+
+def scene_of(config: CampaignConfig) -> Scene:
+    return resolve_scene(config.scene)

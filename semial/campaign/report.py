@@ -1,0 +1,178 @@
+"""Reports over run folders: learning curves, flown paths and a markdown table.
+
+Runs that share planner and strategy form one line; their seeds are aggregated per mission
+as the mean with the spread (standard deviation, a band) of mIoU and accuracy, against the
+mean number of human-labelled images and of human-labelled pixels.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from semial.campaign.config import CampaignConfig
+from semial.config_io import load_toml
+
+__all__ = ["RunRecord", "load_run", "write_report"]
+
+
+class RunRecord:
+    """A run folder's config and metrics rows."""
+
+    def __init__(self, root: Path, config: CampaignConfig, rows: list[dict]) -> None:
+        self.root = root
+        self.config = config
+        self.rows = rows
+
+    @property
+    def group(self) -> str:
+        return f"{self.config.planner} / {self.config.labelling.strategy}"
+
+
+def load_run(root: str | os.PathLike) -> RunRecord:
+    root = Path(root)
+    if not (root / "config.toml").is_file():
+        raise FileNotFoundError(f"{root} is not a run folder (no config.toml)")
+    config = CampaignConfig.from_dict(load_toml(root / "config.toml"))
+    rows = []
+    path = root / "metrics.csv"
+    if path.is_file():
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                rows.append({k: _number(v) for k, v in row.items()})
+    return RunRecord(root, config, rows)
+
+
+def _number(text: str):
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return int(value) if value.is_integer() and "." not in text else value
+
+
+def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
+    """group -> per-mission arrays: mean/std of the metrics and label costs."""
+    groups: dict[str, list[RunRecord]] = defaultdict(list)
+    for run in runs:
+        if run.rows:
+            groups[run.group].append(run)
+    out = {}
+    for name, members in sorted(groups.items()):
+        n = min(len(r.rows) for r in members)
+        table = {}
+        for key in ("human_images", "human_pixels", "miou", "accuracy", "ece"):
+            values = np.array([[r.rows[m][key] for m in range(n)] for r in members], float)
+            table[key] = values.mean(0)
+            table[key + "_std"] = values.std(0)
+        table["seeds"] = np.array([r.config.seed for r in members])
+        out[name] = table
+    return out
+
+
+def _curves(agg: dict, x_key: str, path: Path, xlabel: str, log_x: bool = False) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for name, t in agg.items():
+        for ax, key in zip(axes, ("miou", "accuracy"), strict=True):
+            x, y, s = t[x_key], t[key], t[key + "_std"]
+            ax.plot(x, y, marker="o", label=f"{name} (n={len(t['seeds'])})")
+            ax.fill_between(x, y - s, y + s, alpha=0.2)
+    for ax, key in zip(axes, ("mIoU", "accuracy"), strict=True):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(key)
+        ax.grid(alpha=0.3)
+        if log_x:
+            ax.set_xscale("log")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _paths_figure(run: RunRecord, path: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim3d.recipes import resolve_scene
+
+    files = sorted((run.root / "paths").glob("mission_*.npz"))
+    if not files:
+        return None
+    area, _ = resolve_scene(run.config.scene).split(run.config.evaluation.test_fraction)
+    sx, sy = area.size_m
+    fig, ax = plt.subplots(figsize=(6, 6 * sy / sx))
+    ax.imshow(area.rgb, extent=(0, sx, 0, sy))
+    colours = plt.cm.plasma(np.linspace(0.1, 0.9, len(files)))
+    for f, colour in zip(files, colours, strict=True):
+        with np.load(f) as data:
+            pts, wps = data["path"], data["waypoints"]
+        if len(pts):
+            ax.plot(pts[:, 0], pts[:, 1], color=colour, lw=1.5, label=f.stem.replace("_", " "))
+        if len(wps):
+            ax.scatter(wps[:, 0], wps[:, 1], color=colour, s=12, zorder=3)
+    ax.set_xlim(0, sx)
+    ax.set_ylim(0, sy)
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(f"{run.root.name}: {run.group}, seed {run.config.seed}")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _markdown(agg: dict, runs: list[RunRecord]) -> str:
+    lines = ["# semial report", "", f"Runs: {', '.join(str(r.root) for r in runs)}", ""]
+    lines += [
+        "| planner / strategy | mission | seeds | human images | human pixels | mIoU | accuracy"
+        " | ECE |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, t in agg.items():
+        for m in range(len(t["miou"])):
+            lines.append(
+                f"| {name} | {m} | {len(t['seeds'])} | {t['human_images'][m]:.1f} | "
+                f"{t['human_pixels'][m]:.0f} | {t['miou'][m]:.3f} ± {t['miou_std'][m]:.3f} | "
+                f"{t['accuracy'][m]:.3f} ± {t['accuracy_std'][m]:.3f} | {t['ece'][m]:.3f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_report(runs: list[str | os.PathLike], out: str | os.PathLike) -> Path:
+    """Figures and ``report.md`` for the given run folders into ``out``; returns report.md."""
+    records = [load_run(r) for r in runs]
+    if not any(r.rows for r in records):
+        raise ValueError("none of the runs has a finished mission yet; nothing to report")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    agg = _aggregate(records)
+    figures = [
+        _curves(agg, "human_images", out / "curves_vs_images.png", "human-labelled images"),
+        _curves(
+            agg, "human_pixels", out / "curves_vs_pixels.png", "human-labelled pixels", log_x=True
+        ),
+    ]
+    for run in records:
+        fig = _paths_figure(run, out / f"paths_{run.root.name}.png")
+        if fig is not None:
+            figures.append(fig)
+    text = _markdown(agg, records)
+    text += "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n"
+    report = out / "report.md"
+    tmp = report.with_name(".report.md.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, report)
+    return report

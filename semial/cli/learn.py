@@ -1,0 +1,144 @@
+"""``semial pretrain`` and ``semial campaign``: the learning jobs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def pretrain(
+    out: Annotated[Path, typer.Option(help="Checkpoint file to write (.pt).")],
+    preset: Annotated[str, typer.Option(help="Model preset: cpu or paper.")] = "cpu",
+    scene: Annotated[str, typer.Option(help="Source-domain scene folder or recipe.")] = "source",
+    image_size: Annotated[int | None, typer.Option(help="Image side, px (preset's).")] = None,
+    num_train: Annotated[int, typer.Option(help="Training images.")] = 96,
+    num_val: Annotated[int, typer.Option(help="Validation images.")] = 16,
+    epochs: Annotated[int, typer.Option(help="Most epochs.")] = 12,
+    gap_images: Annotated[int, typer.Option(help="Images per style for the gap check.")] = 16,
+) -> None:
+    """Pre-train the network on a source-style town and report the domain gap."""
+    from semial.model import load_checkpoint
+    from semial.model.presets import MODEL_PRESETS
+    from semial.pretrain import domain_gap, pretrained_checkpoint
+
+    if preset not in MODEL_PRESETS:
+        raise typer.BadParameter(f"unknown preset {preset!r}; choose {', '.join(MODEL_PRESETS)}")
+    model_preset = MODEL_PRESETS[preset]
+    size = image_size or model_preset.image_size or 200
+    if out.exists():
+        raise typer.BadParameter(f"{out} exists; choose another --out or delete it")
+    path = pretrained_checkpoint(
+        preset,
+        scene,
+        image_size=size,
+        num_train=num_train,
+        num_val=num_val,
+        altitude_range_m=(25.0, 40.0),
+        epochs=epochs,
+        out=out,
+    )
+    ckpt = load_checkpoint(path)
+    report = ckpt.metadata["pretrain"]
+    typer.echo(
+        f"wrote {path}: {report['epochs_run']} epochs, val mIoU {report['best_val_miou']:.3f}"
+    )
+    gap = domain_gap(ckpt.model, model_preset, image_size=size, num_images=gap_images)
+    typer.echo(
+        f"domain gap: mIoU {gap['source']:.3f} on source-style images, "
+        f"{gap['target']:.3f} on target-style images of the same layout"
+    )
+
+
+def _parse_sets(items: list[str]) -> dict:
+    """['mission.budget_s=120', ...] -> nested dict with TOML-typed values."""
+    import tomllib
+
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise typer.BadParameter(f"--set {item!r} needs KEY=VALUE, e.g. mission.budget_s=120")
+        key, text = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
+def campaign(
+    out: Annotated[Path, typer.Option(help="Run folder.")],
+    preset: Annotated[str | None, typer.Option(help="smoke, quick or paper.")] = None,
+    planner: Annotated[str | None, typer.Option(help="Planner name.")] = None,
+    strategy: Annotated[str | None, typer.Option(help="full, semi or self.")] = None,
+    scene: Annotated[str | None, typer.Option(help="Scene folder, or recipe (default).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the run.")] = None,
+    missions: Annotated[int | None, typer.Option(help="Number of missions.")] = None,
+    budget: Annotated[float | None, typer.Option(help="Flight budget per mission, s.")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file of config overrides.")] = None,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Override a config key: KEY=VALUE.")
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="Continue an interrupted run.")] = False,
+    force: Annotated[bool, typer.Option(help="Delete an existing run folder first.")] = False,
+    viz: Annotated[bool, typer.Option(help="Stream the missions to a meshcat viewer.")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
+) -> None:
+    """Run a campaign of missions with re-training and evaluation (the main job)."""
+    from semial.campaign import campaign_preset, run_campaign, with_overrides
+    from semial.config_io import load_toml
+
+    overrides: dict = load_toml(config) if config else {}
+    for key, value in (
+        ("planner", planner),
+        ("scene", scene),
+        ("seed", seed),
+        ("missions", missions),
+    ):
+        if value is not None:
+            overrides[key] = value
+    if strategy is not None:
+        overrides.setdefault("labelling", {})["strategy"] = strategy
+    if budget is not None:
+        overrides.setdefault("mission", {})["budget_s"] = budget
+    for key, value in _parse_sets(set_ or []).items():
+        if isinstance(value, dict):
+            overrides.setdefault(key, {}).update(value)
+        else:
+            overrides[key] = value
+    cfg = None
+    if preset is not None or overrides or not resume:
+        cfg = with_overrides(campaign_preset(preset or "quick"), overrides)
+    on_waypoint = None
+    if viz:
+        from semial.viz import LiveMission
+
+        live = LiveMission.for_config(cfg)
+        typer.echo(f"meshcat viewer: {live.url}")
+        on_waypoint = live.on_waypoint
+    result = run_campaign(
+        cfg, out, resume=resume, force=force, progress=not quiet, on_waypoint=on_waypoint
+    )
+    typer.echo(f"run folder: {result.run}")
+    for row in result.rows:
+        typer.echo(
+            f"mission {row['mission']}: mIoU {row['miou']:.3f} acc {row['accuracy']:.3f} "
+            f"human images {row['human_images']} pixels {row['human_pixels']}"
+        )
+
+
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Run folders.")],
+    out: Annotated[Path, typer.Option(help="Folder for the figures and report.md.")],
+) -> None:
+    """Learning curves, flown paths and a markdown table of one or more runs."""
+    from semial.campaign.report import write_report
+
+    path = write_report(runs, out)
+    typer.echo(f"wrote {path}")
