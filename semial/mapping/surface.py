@@ -1,0 +1,302 @@
+"""The map's own surface estimate, ray cast with Open3D: visibility and map rendering.
+
+Surface. A 2.5D height field over the map's (nx, ny) columns: each observed column is a
+flat top at the centre height of its top observed voxel, each unobserved column a flat
+top at the prior ground height ``VoxelMapConfig.prior_ground_z``; vertical walls join
+neighbouring columns of different heights, so the surface is watertight and a ray meets
+the top face of exactly the column below it. Runs of equal height along x are merged into
+one quad, walls along y (and x) likewise, and a tile of equal heights is one quad: flat
+ground, roofs and unexplored space cost a few triangles. For aerial views this is the
+cheapest correct choice: on the benchmark's 300 m x 300 m town at 0.3 m it has 0.30 M
+triangles where a 2-triangles-per-column grid has 2 M (Open3D's BVH build of 2 M
+triangles alone measured ~1.4 s here, of 0.3 M about 0.3-0.45 s).
+
+Keeping it current. The columns are cut into square tiles (``tile_columns``); fusion marks
+the tiles whose top heights changed (and the neighbours that share their walls), and the
+next query re-meshes only those tiles in numpy and rebuilds the ``RaycastingScene`` from
+the cached tile quads (Open3D cannot remove geometry, so the scene itself is rebuilt; its
+BVH is built lazily on the first cast). Nothing happens while frames are only fused, so a
+planner pays one rebuild per mission step, however many frames and candidates it handles
+(measured on the 300 m map: ~0.3 s per step on a 2-core machine at load 9; the numpy
+re-meshing of the ~15 dirty tiles is a small part, the BVH build dominates).
+
+Hits -> voxels. A hit point is pushed a hundredth of a voxel further along its ray, into
+the solid below the surface. At or above the column's top voxel it is that voxel; on a
+wall it is the voxel at the hit point if that voxel is observed (oblique views see walls),
+otherwise unknown. A ray hitting an unobserved column or an unobserved wall voxel ends in
+unknown space (planners give it the exploration bonus ``c_u``); a ray leaving the map's
+bounds misses (id -1, not unknown).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+from sim3d.camera import Intrinsics, ray_directions
+
+__all__ = ["MapRender", "Surface", "Visibility", "heightfield_quads"]
+
+
+@dataclass(frozen=True, eq=False)
+class Visibility:
+    """Ray casts of P poses.
+
+    voxel_ids (P, h*w) int64: per ray the id of the observed voxel it ends in, -1 if it
+    ended in unknown space or missed; unknown (P,) int64: rays ending in unknown space;
+    missed (P,) int64: rays leaving the map without hitting its surface.
+    """
+
+    voxel_ids: np.ndarray
+    unknown: np.ndarray
+    missed: np.ndarray
+
+    def unique_ids(self, p: int) -> np.ndarray:
+        """Distinct observed voxel ids seen from pose ``p``."""
+        ids = self.voxel_ids[p]
+        return np.unique(ids[ids >= 0])
+
+
+@dataclass(frozen=True, eq=False)
+class MapRender:
+    """The map seen from one camera.
+
+    labels (H, W) uint8 argmax class, 255 where unobserved; probs (H, W, K) float32 class
+    probabilities, all 0 where unobserved; uncertainty (H, W) float32 running-mean model
+    uncertainty, NaN where unobserved; observed (H, W) bool; depth (H, W) float32 z-depth of
+    the map surface in metres, NaN where the ray missed; voxel_ids (H, W) int64, -1 where
+    unobserved.
+    """
+
+    labels: np.ndarray
+    probs: np.ndarray
+    uncertainty: np.ndarray
+    observed: np.ndarray
+    depth: np.ndarray
+    voxel_ids: np.ndarray
+
+
+def heightfield_quads(
+    heights: np.ndarray,
+    west: np.ndarray | None,
+    south: np.ndarray | None,
+    corner: tuple[float, float],
+    res: float,
+) -> np.ndarray:
+    """Mesh one tile of a column height field as quads.
+
+    heights (a, b) float32 metres of columns (x index, y index); west (b,) heights of the
+    columns just west of the tile and south (a,) just south (None at the map's edge: no
+    wall there); corner (x, y) metres of the tile's south-west corner; res column edge in
+    metres -> quads (q, 4, 3) float32 corner points, counter-clockwise or wall order.
+    """
+    a, b = heights.shape
+    x0, y0 = corner
+    parts = []
+    if np.all(heights == heights.flat[0]):
+        z = heights.flat[0]
+        xa, xb, ya, yb = x0, x0 + a * res, y0, y0 + b * res
+        parts.append(np.array([[[xa, ya, z], [xb, ya, z], [xb, yb, z], [xa, yb, z]]], np.float32))
+    else:
+        ht = np.ascontiguousarray(heights.T)  # (b, a): x fastest
+        start = np.ones((b, a), bool)
+        start[:, 1:] = ht[:, 1:] != ht[:, :-1]
+        s = np.flatnonzero(start)
+        e = np.r_[s[1:], a * b] - 1
+        j, i0, i1 = s // a, s % a, e % a + 1
+        xa, xb = x0 + i0 * res, x0 + i1 * res
+        ya, yb = y0 + j * res, y0 + (j + 1) * res
+        z = ht.ravel()[s]
+        parts.append(_quads(xa, ya, z, xb, ya, z, xb, yb, z, xa, yb, z))
+    # Walls on x edges (between column i-1 and i), runs along y.
+    left = np.empty_like(heights)
+    left[1:] = heights[:-1]
+    left[0] = heights[0] if west is None else west
+    parts.append(_walls(left, heights, x0, y0, res, along_y=True))
+    below = np.empty_like(heights)
+    below[:, 1:] = heights[:, :-1]
+    below[:, 0] = heights[:, 0] if south is None else south
+    parts.append(_walls(below.T, heights.T, y0, x0, res, along_y=False))
+    return np.concatenate(parts)
+
+
+def _walls(lo_side, hi_side, e0, r0, res, along_y):
+    """Walls between ``lo_side`` and ``hi_side`` (n_edges, n_run) heights; edge k lies at
+    e0 + k * res, the run axis starts at r0."""
+    diff = lo_side != hi_side
+    if not np.any(diff):
+        return np.empty((0, 4, 3), np.float32)
+    n_run = diff.shape[1]
+    start = diff.copy()
+    start[:, 1:] &= (
+        ~diff[:, :-1] | (lo_side[:, 1:] != lo_side[:, :-1]) | (hi_side[:, 1:] != hi_side[:, :-1])
+    )
+    pos = np.flatnonzero(diff)
+    is_start = start.ravel()[pos]
+    s = pos[is_start]
+    e = pos[np.r_[np.flatnonzero(is_start)[1:] - 1, len(pos) - 1]]
+    k, r_a, r_b = s // n_run, s % n_run, e % n_run + 1
+    za = np.minimum(lo_side.ravel()[s], hi_side.ravel()[s])
+    zb = np.maximum(lo_side.ravel()[s], hi_side.ravel()[s])
+    edge = e0 + k * res
+    ra, rb = r0 + r_a * res, r0 + r_b * res
+    if along_y:
+        return _quads(edge, ra, za, edge, rb, za, edge, rb, zb, edge, ra, zb)
+    return _quads(ra, edge, za, rb, edge, za, rb, edge, zb, ra, edge, zb)
+
+
+def _quads(*coords):
+    q = np.empty((len(coords[2]), 4, 3), np.float32)
+    for n, c in enumerate(coords):
+        q[:, n // 3, n % 3] = c
+    return q
+
+
+class Surface:
+    """The 2.5D surface of a :class:`VoxelMap`, tiled, with a lazily rebuilt ray caster."""
+
+    def __init__(self, vmap) -> None:
+        self.map = vmap
+        self.tile = int(vmap.config.tile_columns)
+        nx, ny = vmap.shape[:2]
+        self.tiles_shape = (-(-nx // self.tile), -(-ny // self.tile))
+        self._dirty = np.ones(self.tiles_shape, bool)
+        self._quads: dict[tuple[int, int], np.ndarray] = {}
+        self._scene: o3d.t.geometry.RaycastingScene | None = None
+        self.num_triangles = 0
+        self.rebuilds = 0
+
+    def mark_dirty(self, columns: np.ndarray) -> None:
+        """Flat column indices (ix * ny + iy) whose top height changed."""
+        ix, iy = np.divmod(np.asarray(columns, np.int64), self.map.shape[1])
+        ntx, nty = self.tiles_shape
+        # A column's walls on its east and north edges belong to the neighbouring tiles.
+        for dx, dy in ((0, 0), (1, 0), (0, 1)):
+            tx = np.minimum((ix + dx) // self.tile, ntx - 1)
+            ty = np.minimum((iy + dy) // self.tile, nty - 1)
+            self._dirty[tx, ty] = True
+
+    def mark_all_dirty(self) -> None:
+        self._dirty[:] = True
+        self._scene = None
+
+    @property
+    def scene(self) -> o3d.t.geometry.RaycastingScene:
+        """The current RaycastingScene (re-meshes dirty tiles first)."""
+        if self._scene is None or np.any(self._dirty):
+            self._rebuild()
+        return self._scene
+
+    def _rebuild(self) -> None:
+        vmap = self.map
+        heights = vmap.surface_heights()
+        nx, ny = heights.shape
+        t, res = self.tile, float(vmap.res[0])
+        ox, oy = vmap.origin[:2]
+        for tx, ty in zip(*np.nonzero(self._dirty), strict=True):
+            xa, ya = tx * t, ty * t
+            xb, yb = min(xa + t, nx), min(ya + t, ny)
+            west = heights[xa - 1, ya:yb] if xa > 0 else None
+            south = heights[xa:xb, ya - 1] if ya > 0 else None
+            self._quads[(int(tx), int(ty))] = heightfield_quads(
+                heights[xa:xb, ya:yb], west, south, (ox + xa * res, oy + ya * res), res
+            )
+        self._dirty[:] = False
+        quads = np.concatenate(list(self._quads.values()))
+        n = len(quads)
+        base = (np.arange(n, dtype=np.uint32) * 4)[:, None]
+        tris = np.empty((n, 2, 3), np.uint32)
+        tris[:, 0] = base + np.array([0, 1, 2], np.uint32)
+        tris[:, 1] = base + np.array([0, 2, 3], np.uint32)
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor.from_numpy(quads.reshape(-1, 3)),
+            o3d.core.Tensor.from_numpy(tris.reshape(-1, 3)),
+        )
+        self._scene = scene
+        self.num_triangles = 2 * n
+        self.rebuilds += 1
+
+    # --- casting --------------------------------------------------------------------------
+    def cast(
+        self, poses: np.ndarray, intrinsics: Intrinsics
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """poses (P, 4, 4) -> (voxel ids (P, n) int64, unknown (P, n) bool, z-depth (P, n)
+        float32 with inf for misses), n = h * w rays of ``intrinsics``, one cast call."""
+        poses = np.asarray(poses, np.float64)
+        if poses.ndim == 2:
+            poses = poses[None]
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or not np.all(np.isfinite(poses)):
+            raise ValueError(
+                f"poses must be finite (P, 4, 4) T_world_cam matrices, got shape {poses.shape}"
+            )
+        d = ray_directions(intrinsics).reshape(-1, 3)
+        rot = poses[:, :3, :3].astype(np.float32)
+        count, n = len(poses), len(d)
+        rays = np.empty((count, n, 6), np.float32)
+        rays[..., :3] = poses[:, None, :3, 3]
+        dw = d[None, :, 0, None] * rot[:, None, :, 0]
+        dw += d[None, :, 1, None] * rot[:, None, :, 1]
+        dw += d[None, :, 2, None] * rot[:, None, :, 2]
+        rays[..., 3:] = dw
+        scene = self.scene
+        t = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))["t_hit"].numpy()
+        t = t.reshape(count, n)
+        ids = self._hits_to_ids(rays.reshape(-1, 6), t.reshape(-1)).reshape(count, n)
+        unknown = (ids < 0) & np.isfinite(t)
+        return ids, unknown, t
+
+    def _hits_to_ids(self, rays: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """rays (n, 6), hit distances t (n,) (inf = miss) -> voxel ids (n,) int64, -1 for
+        misses and hits in unknown space."""
+        vmap = self.map
+        nx, ny, nz = vmap.shape
+        hit = np.isfinite(t)
+        tn = np.where(hit, t, 0) + np.float32(0.01 * vmap.res.min())
+        q = []
+        for a in range(3):
+            c = rays[:, a] - np.float32(vmap.origin[a])
+            c += tn * rays[:, 3 + a]
+            c *= np.float32(1 / vmap.res[a])
+            q.append(np.floor(c, out=c))
+        ix = np.clip(q[0], 0, nx - 1).astype(np.int64)
+        iy = np.clip(q[1], 0, ny - 1).astype(np.int64)
+        col = ix * ny + iy
+        col[~hit] = 0
+        top = vmap._top_iz[col]
+        top[~hit] = -1
+        ids = vmap._top_id[col].astype(np.int64)
+        ids[top < 0] = -1
+        iz = q[2]
+        wall = np.flatnonzero(iz < top)
+        if wall.size:
+            key = col[wall] * nz + np.clip(iz[wall], 0, nz - 1).astype(np.int64)
+            found = vmap.index.find(key).astype(np.int64)
+            ok = found >= 0
+            ok[ok] = vmap._hits[found[ok]] > 0
+            ids[wall] = np.where(ok, found, -1)
+        return ids
+
+    def visible(self, poses: np.ndarray, intrinsics: Intrinsics) -> Visibility:
+        """Voxels seen from P poses (P, 4, 4) at the rays of ``intrinsics``, one cast."""
+        ids, unknown, t = self.cast(poses, intrinsics)
+        return Visibility(ids, unknown.sum(1), (~np.isfinite(t)).sum(1))
+
+    def render(self, pose: np.ndarray, intrinsics: Intrinsics) -> MapRender:
+        """The map from ``pose`` (4, 4) at the full resolution of ``intrinsics``."""
+        ids, _, t = self.cast(pose, intrinsics)
+        vmap = self.map
+        hw = (intrinsics.height, intrinsics.width)
+        ids = ids.reshape(hw)
+        observed = ids >= 0
+        sel = np.maximum(ids, 0).reshape(-1)
+        probs = np.exp(vmap._log_probs[sel]).reshape(*hw, -1)
+        probs[~observed] = 0.0
+        labels = vmap._labels[sel].reshape(hw)
+        labels[~observed] = 255
+        uncertainty = vmap._uncertainty[sel].reshape(hw)
+        uncertainty[~observed] = np.nan
+        depth = np.where(np.isfinite(t), t, np.nan).reshape(hw).astype(np.float32)
+        return MapRender(labels, probs, uncertainty, observed, depth, ids)

@@ -1,0 +1,142 @@
+import numpy as np
+import open3d as o3d
+import pytest
+
+from semial.mapping import VoxelMapConfig, heightfield_quads
+from sim3d.camera import Intrinsics, camera_pose
+from tests.semial.mapping.scenes import one_hot
+
+
+def fused_map(renderer, camera, poses):
+    vmap = VoxelMapConfig().build([0, 0, -1], [72, 72, 20], 6)
+    for pose in poses:
+        f = renderer.render(pose, camera)
+        unc = np.full(f.depth.shape, 0.5, np.float32)
+        vmap.fuse(f.depth, f.pose, camera, one_hot(f.labels), unc)
+    return vmap
+
+
+@pytest.fixture(scope="module")
+def full_map(renderer, camera):
+    poses = [camera_pose(x, y, 30) for x in (12, 36, 60) for y in (12, 36, 60)]
+    return fused_map(renderer, camera, poses)
+
+
+def cast_down(quads, xy):
+    scene = o3d.t.geometry.RaycastingScene()
+    n = len(quads)
+    tris = (
+        np.arange(n, dtype=np.uint32)[:, None, None] * 4
+        + np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    ).reshape(-1, 3)
+    scene.add_triangles(o3d.core.Tensor(quads.reshape(-1, 3)), o3d.core.Tensor(tris))
+    rays = np.zeros((len(xy), 6), np.float32)
+    rays[:, :2], rays[:, 2], rays[:, 5] = xy, 100.0, -1.0
+    return 100.0 - scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+
+
+def test_heightfield_quads_hand_case():
+    h = np.array([[0.0, 0.0, 0.0], [0.0, 5.0, 5.0], [2.0, 2.0, 2.0]], np.float32)
+    quads = heightfield_quads(h, west=None, south=None, corner=(10.0, 20.0), res=1.0)
+    tops = quads[
+        np.all(quads[:, :, 2] == quads[:, :1, 2], axis=1)
+        & (np.ptp(quads[:, :, 0], axis=1) > 0)
+        & (np.ptp(quads[:, :, 1], axis=1) > 0)
+    ]
+    area = np.ptp(tops[:, :, 0], axis=1) * np.ptp(tops[:, :, 1], axis=1)
+    assert area.sum() == pytest.approx(9.0)
+    # Rays straight down through every column centre meet its height.
+    cx, cy = np.meshgrid(np.arange(3) + 10.5, np.arange(3) + 20.5, indexing="ij")
+    z = cast_down(quads, np.stack([cx.ravel(), cy.ravel()], -1))
+    np.testing.assert_allclose(z, h.ravel(), atol=1e-4)
+    # Walls: a flat tile with a higher western neighbour gets one wall of 3 m x 4 m.
+    flat = heightfield_quads(np.zeros((3, 3), np.float32), np.full(3, 4.0), None, (0, 0), 1.0)
+    assert len(flat) == 2
+    wall = flat[1]
+    assert np.all(wall[:, 0] == 0) and np.ptp(wall[:, 1]) == 3 and np.ptp(wall[:, 2]) == 4
+
+
+def test_render_same_pose_gives_true_labels(renderer, camera):
+    pose = camera_pose(36, 36, 30)
+    vmap = fused_map(renderer, camera, [pose])
+    frame = renderer.render(pose, camera)
+    out = vmap.render(pose, camera)
+    assert out.labels.shape == (400, 400) and out.probs.shape == (400, 400, 6)
+    obs = out.observed & frame.valid
+    assert obs.mean() > 0.97
+    assert np.mean(out.labels[obs] == frame.labels[obs]) >= 0.98
+    np.testing.assert_allclose(out.probs[out.observed].sum(-1), 1.0, rtol=1e-5)
+    assert np.all(out.labels[~out.observed] == 255) and np.all(out.probs[~out.observed] == 0)
+    np.testing.assert_allclose(out.uncertainty[out.observed], 0.5)
+    # Map depth agrees with the rendered depth to within a voxel on most pixels.
+    err = np.abs(out.depth - frame.depth)[obs]
+    assert np.median(err) < 0.3
+
+
+def test_render_shifted_pose_overlap_matches(renderer, camera):
+    vmap = fused_map(renderer, camera, [camera_pose(36, 36, 30)])
+    pose = camera_pose(44, 30, 26, yaw_deg=25, pitch_deg=10)
+    frame = renderer.render(pose, camera)
+    out = vmap.render(pose, camera)
+    obs = out.observed & frame.valid
+    assert 0.5 < obs.mean() < 0.99
+    assert np.mean(out.labels[obs] == frame.labels[obs]) >= 0.98
+
+
+def test_hidden_voxel_behind_building_is_not_visible(full_map):
+    # Building 2 spans x 37.5..49.5 m, y 33..42 m, 15 m tall; look east at it from 8 m.
+    pose = camera_pose(20, 37.5, 8, yaw_deg=-90, pitch_deg=70)
+    assert pose[0, 2] > 0.9  # optical axis points east
+    vis = full_map.visible(pose[None], Intrinsics.from_fov(200, 200, 90))
+    ids = vis.unique_ids(0)
+    c = full_map.voxel_centres(ids)
+    lane = (np.abs(c[:, 1] - 37.5) < 3.5) & (c[:, 2] < 1)
+    assert np.any(lane & (c[:, 0] > 25) & (c[:, 0] < 37))  # ground in front is seen
+    assert not np.any(lane & (c[:, 0] > 37.5))  # ground behind it is not
+    assert np.any(c[:, 2] > 5)  # its western wall is seen (observed at frame edges)
+    roof = (c[:, 2] > 14) & (c[:, 0] > 38)
+    assert not np.any(roof)  # the roof is above the camera
+    behind = full_map.index.find([full_map._keys(np.array([[55.0, 37.5, 0.0]]))[0][0]])
+    assert behind[0] >= 0 and behind[0] not in ids
+
+
+def test_unknown_space_is_reported(renderer):
+    cam = Intrinsics.from_fov(200, 200, 90)
+    vmap = fused_map(renderer, cam, [camera_pose(18, 18, 15)])  # observes x, y in 3..33
+    small = cam.scaled(0.25)
+    poses = np.stack([camera_pose(18, 18, 15), camera_pose(56, 56, 15), camera_pose(33, 18, 15)])
+    vis = vmap.visible(poses, small)
+    assert vis.voxel_ids.shape == (3, 50 * 50) and vis.voxel_ids.dtype == np.int64
+    assert vis.unknown[0] < 0.02 * 2500 and vis.missed[0] == 0
+    assert vis.unknown[1] == 2500 and np.all(vis.voxel_ids[1] == -1)
+    assert 0.4 * 2500 < vis.unknown[2] < 0.6 * 2500
+    np.testing.assert_array_equal(vis.unknown, ((vis.voxel_ids < 0).sum(1) - vis.missed))
+    # Looking at the horizon from the map's corner: rays leave the map and miss.
+    out = vmap.visible(camera_pose(1, 1, 15, yaw_deg=135, pitch_deg=90)[None], small)
+    assert out.missed[0] > 1000
+
+
+def test_surface_is_rebuilt_only_after_changes(renderer, camera):
+    vmap = fused_map(renderer, camera, [camera_pose(18, 18, 30)])
+    pose = camera_pose(54, 54, 30)
+    surface = vmap.surface
+    first = vmap.render(pose, camera)
+    n = surface.rebuilds
+    vmap.render(pose, camera)
+    vmap.visible(pose[None], camera.scaled(0.25))
+    assert surface.rebuilds == n
+    f = renderer.render(pose, camera)
+    vmap.fuse(f.depth, f.pose, camera, one_hot(f.labels), np.zeros(f.depth.shape, np.float32))
+    assert surface._dirty.sum() < surface._dirty.size
+    second = vmap.render(pose, camera)
+    assert surface.rebuilds == n + 1
+    assert second.observed.mean() > first.observed.mean() + 0.3
+    # The incremental surface equals a surface built from scratch.
+    surface.mark_all_dirty()
+    again = vmap.render(pose, camera)
+    np.testing.assert_array_equal(again.voxel_ids, second.voxel_ids)
+
+
+def test_bad_poses_are_rejected(full_map, camera):
+    with pytest.raises(ValueError, match=r"\(P, 4, 4\)"):
+        full_map.visible(np.eye(3)[None], camera)
