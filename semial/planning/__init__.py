@@ -19,6 +19,10 @@ from semial.planning.base import (
     check_start,
 )
 from semial.planning.coverage import CoverageConfig, CoveragePlanner
+from semial.planning.frontier import FrontierConfig, FrontierPlanner
+from semial.planning.information import InformationConfig, InformationModel
+from semial.planning.local import LocalConfig, LocalPlanner
+from semial.planning.optimisation import OptimisationConfig, OptimisationPlanner
 from semial.planning.paths import (
     Leg,
     LegPlanner,
@@ -26,19 +30,30 @@ from semial.planning.paths import (
     PathPlannerConfig,
     PathPlanningError,
 )
+from semial.planning.sampling import SamplingConfig, SamplingPlanner
 
 __all__ = [
     "PLANNERS",
     "CoverageConfig",
     "CoveragePlanner",
+    "FrontierConfig",
+    "FrontierPlanner",
+    "InformationConfig",
+    "InformationModel",
     "Leg",
     "LegPlanner",
+    "LocalConfig",
+    "LocalPlanner",
     "NoPathError",
+    "OptimisationConfig",
+    "OptimisationPlanner",
     "PathPlannerConfig",
     "PathPlanningError",
     "Planner",
     "PlannerConfig",
     "PlanningContext",
+    "SamplingConfig",
+    "SamplingPlanner",
     "StartError",
     "check_start",
     "planner_config",
@@ -46,6 +61,10 @@ __all__ = [
 
 PLANNERS: dict[str, type] = {
     "coverage": CoverageConfig,
+    "local": LocalConfig,
+    "frontier": FrontierConfig,
+    "optimisation": OptimisationConfig,
+    "sampling": SamplingConfig,
 }
 """Planner name -> config class."""
 

@@ -6,9 +6,11 @@ import pytest
 from semial.planning import PLANNERS, planner_config
 from semial.planning.base import PlanningContext, StartError, check_start
 from semial.planning.conformance import PlannerConformanceError, check_planner
-from semial.planning.coverage import CoverageConfig
+from semial.planning.coverage import CoverageConfig, coverage_waypoints
 from semial.planning.paths import PathPlanningError
+from sim3d.render import Renderer
 from sim3d.scene import Scene
+from tests.semial.planning.map_fixtures import east_uncertain, empty_map, fuse_at
 
 GSD = 1.0
 TOWER = (50, 70, 35, 55, 45.0)  # taller than the coverage altitude
@@ -30,22 +32,51 @@ def ctx() -> PlanningContext:
 
 
 # --- every registered planner ----------------------------------------------------------------
+MAP_BUDGET_CAP_S = 250.0
+"""Map-based planners replan at every leg; their long mission is capped to keep tests fast."""
+
+
+@pytest.fixture(scope="module")
+def renderer() -> Renderer:
+    return Renderer(town())
+
+
+def mapped_context(renderer: Renderer) -> PlanningContext:
+    """A fresh context whose map holds one coverage pass over ``town()`` (uncertain east)."""
+    scene = renderer.scene
+    ctx = PlanningContext.from_scene(scene, map=empty_map(scene))
+    fuse_at(ctx.map, renderer, coverage_waypoints(CoverageConfig(), ctx), east_uncertain)
+    return ctx
+
+
 @pytest.mark.parametrize("budget_s", [0.5, 100.0, 1e4])
 @pytest.mark.parametrize("name", sorted(PLANNERS))
-def test_registered_planner_conforms(name, budget_s):
+def test_registered_planner_conforms(name, budget_s, renderer):
     config = planner_config(name)
-    if config.uses_map:
-        pytest.skip(f"{name} needs a voxel map; give this test a map factory (semial.mapping)")
     scene = town()
-    report = check_planner(
-        config, lambda: PlanningContext.from_scene(scene), START, budget_s, seed=1
-    )
+    if config.uses_map:
+        budget_s = min(budget_s, MAP_BUDGET_CAP_S)
+        report = check_planner(
+            config,
+            lambda: mapped_context(renderer),
+            START,
+            budget_s,
+            seed=1,
+            on_leg=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+        )
+    else:
+        report = check_planner(
+            config, lambda: PlanningContext.from_scene(scene), START, budget_s, seed=1
+        )
     assert report.spent_s <= budget_s
     assert report.budget_s == budget_s
     if budget_s == 0.5:
         assert report.legs == 0
     else:
         assert report.legs >= 1 and report.points_checked > report.legs
+    if config.uses_map and budget_s > 0.5:
+        # an adaptive planner flies until the budget is nearly spent (coverage ends earlier)
+        assert report.spent_s > 0.8 * budget_s
 
 
 def test_coverage_report_counts_the_whole_pattern(ctx):

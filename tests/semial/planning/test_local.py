@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+
+from semial.planning import PlanningContext, StartError, planner_config
+from semial.planning.local import DIRECTIONS, LocalConfig, border_intrinsics
+from semial.planning.paths import PathPlanningError
+from sim3d.camera import Intrinsics
+from sim3d.render import Renderer
+from tests.semial.planning.map_fixtures import (
+    box_scene,
+    east_uncertain,
+    empty_map,
+    fly,
+    fuse_at,
+    lawn,
+)
+
+HOUSE = (10, 25, 10, 20, 20.0)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return box_scene((HOUSE,))
+
+
+@pytest.fixture(scope="module")
+def renderer(scene):
+    return Renderer(scene)
+
+
+def mapped(scene, renderer, uncertainty=east_uncertain):
+    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), uncertainty)
+    return PlanningContext.from_scene(scene, map=vmap)
+
+
+def test_border_intrinsics_span_the_top_strip():
+    k = Intrinsics.from_fov(400, 400, 90)
+    strip = border_intrinsics(k, 32, 0.25)
+    assert (strip.width, strip.height) == (32, 8)
+    # same horizontal field of view; the strip's rays cover the top quarter of the image
+    assert strip.fov_deg[0] == pytest.approx(90.0)
+    top = (0 - strip.cy) / strip.fy
+    bottom = (strip.height - strip.cy) / strip.fy
+    assert top == pytest.approx((0 - k.cy) / k.fy)
+    assert bottom == pytest.approx((100 - k.cy) / k.fy)
+
+
+@pytest.mark.parametrize("uncertain_east", [True, False])
+def test_moves_towards_the_border_of_higher_uncertainty(scene, renderer, uncertain_east):
+    landscape = east_uncertain if uncertain_east else (lambda x, y: east_uncertain(120 - x, y))
+    ctx = mapped(scene, renderer, landscape)
+    planner = LocalConfig().build(ctx)
+    start = np.array([60.0, 45.0, 30.0])
+    leg = planner.next_leg(ctx, start, 500.0, np.random.default_rng(0))
+    best = int(np.argmax(planner.last_scores))
+    assert DIRECTIONS[best].tolist() == ([1.0, 0.0] if uncertain_east else [-1.0, 0.0])
+    # half a 60 m footprint towards the uncertain side, same height
+    expected = start + [30.0 if uncertain_east else -30.0, 0.0, 0.0]
+    np.testing.assert_allclose(leg.end, expected)
+    north, west, south, east = planner.last_scores
+    assert north == pytest.approx(south, rel=1e-6)  # symmetric landscape along y
+
+
+def test_whole_mission_within_budget_then_none(scene, renderer):
+    ctx = mapped(scene, renderer)
+    planner = LocalConfig().build(ctx)
+    legs, budget = fly(
+        planner,
+        ctx,
+        [60.0, 45.0, 30.0],
+        150.0,
+        fuse=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+    )
+    assert 0 < budget.spent_s <= 150.0 and len(legs) >= 3
+    assert planner.next_leg(ctx, legs[-1].end, budget.remaining_s, np.random.default_rng(0)) is None
+    # it does not shuttle between two places
+    ends = np.round([leg.end for leg in legs], 3)
+    assert len(np.unique(ends, axis=0)) >= len(ends) // 2
+
+
+def test_bad_input(scene, renderer):
+    ctx = mapped(scene, renderer)
+    rng = np.random.default_rng(0)
+    planner = planner_config("local").build(ctx)
+    with pytest.raises(PathPlanningError, match="budget_left_s must be a finite number"):
+        planner.next_leg(ctx, np.array([60.0, 45.0, 30.0]), -5.0, rng)
+    with pytest.raises(StartError, match="closer than the clearance"):
+        planner.next_leg(ctx, np.array([15.0, 15.0, 21.0]), 100.0, rng)  # inside the house
+    with pytest.raises(PathPlanningError, match="ctx.map is None"):
+        planner.next_leg(PlanningContext.from_scene(scene), np.array([5.0, 5.0, 30.0]), 9.0, rng)
+    with pytest.raises(PathPlanningError, match="outside the altitude limits"):
+        LocalConfig(altitude_m=80.0).build(ctx)
+    with pytest.raises(PathPlanningError, match="step must lie"):
+        LocalConfig(step=0.0)
+    with pytest.raises(PathPlanningError, match="unknown planner 'blum'"):
+        planner_config("blum")

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+
+from semial.planning import PlanningContext
+from semial.planning.optimisation import OptimisationConfig
+from semial.planning.paths import PathPlanningError
+from sim3d.render import Renderer
+from tests.semial.planning.map_fixtures import (
+    box_scene,
+    east_uncertain,
+    empty_map,
+    fly,
+    fuse_at,
+    lawn,
+)
+
+TOWER = (50, 70, 35, 55, 45.0)
+START = np.array([10.0, 45.0, 30.0])
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return box_scene((TOWER,))
+
+
+@pytest.fixture(scope="module")
+def renderer(scene):
+    return Renderer(scene)
+
+
+@pytest.fixture
+def ctx(scene, renderer):
+    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), east_uncertain)
+    return PlanningContext.from_scene(scene, map=vmap)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cma_es_is_at_least_as_good_as_its_greedy_start(ctx, seed):
+    planner = OptimisationConfig().build(ctx)
+    leg = planner.next_leg(ctx, START, 400.0, np.random.default_rng(seed))
+    r = planner.last
+    assert r.value >= r.greedy_value > 0
+    assert r.path.shape == r.greedy_path.shape == (3, 3)
+    assert r.evaluations == 1 + 10 * 12
+    np.testing.assert_allclose(leg.end, r.path[0])
+    # the objective of the returned path, recomputed, is the reported value
+    value, overrun = planner.objective(ctx, START, r.path[None], 400.0)
+    assert value[0] == pytest.approx(r.value) and overrun[0] == 0.0
+
+
+def test_the_first_leg_is_charged(ctx):
+    planner = OptimisationConfig().build(ctx)
+    path = np.array([[[40.0, 45.0, 30.0], [40.0, 75.0, 30.0]]])
+    t, first = planner.path_times(ctx, START, path)
+    assert first[0] == pytest.approx(30.0)
+    assert t[0] == pytest.approx(2 * ctx.flight.leg_time(30.0))
+    # the same path over a budget that only its second leg would fit is infeasible
+    planner.model.refresh(ctx.map, planner.memory)
+    value, overrun = planner.objective(ctx, START, path, budget_left_s=t[0] - 1.0)
+    assert value[0] == -np.inf and overrun[0] == pytest.approx(1.0)
+
+
+def test_horizon_shrinks_with_the_budget(ctx):
+    planner = OptimisationConfig().build(ctx)
+    # 30 m lattice: the nearest point (15, 45, 30) is 5 m away (3.2 s), the next ones more
+    # than 10 m further (> 4.4 s): a 5 s budget leaves a horizon of one waypoint
+    leg = planner.next_leg(ctx, START, 5.0, np.random.default_rng(0))
+    assert leg is not None and leg.time_s <= 5.0
+    assert len(planner.last.greedy_path) == 1
+    np.testing.assert_allclose(planner.last.greedy_path, [[15.0, 45.0, 30.0]])
+
+
+def test_deterministic_under_a_seed_whatever_numpy_global_state(ctx):
+    ends = []
+    for global_seed in (1, 2):
+        # the planner must not draw from (or be disturbed by) numpy's global generator
+        np.random.seed(global_seed)  # noqa: NPY002
+        planner = OptimisationConfig(generations=4).build(ctx)
+        leg = planner.next_leg(ctx, START, 400.0, np.random.default_rng(7))
+        ends.append(leg.points)
+    np.testing.assert_array_equal(ends[0], ends[1])
+
+
+def test_whole_mission_within_budget_then_none(ctx, renderer):
+    planner = OptimisationConfig(generations=4).build(ctx)
+    legs, budget = fly(
+        planner,
+        ctx,
+        START,
+        120.0,
+        fuse=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+    )
+    assert len(legs) >= 2 and budget.spent_s <= 120.0
+    rng = np.random.default_rng(0)
+    assert planner.next_leg(ctx, legs[-1].end, budget.remaining_s, rng) is None
+    assert planner.next_leg(ctx, legs[-1].end, 0.0, rng) is None
+
+
+def test_config_errors():
+    with pytest.raises(PathPlanningError, match="population >= 2"):
+        OptimisationConfig(population=1)
+    with pytest.raises(PathPlanningError, match="sigma0"):
+        OptimisationConfig(sigma0=2.0)
