@@ -28,6 +28,7 @@ app.command("demo")(demo_cmds.demo)
 app.command("pretrain")(learn_cmds.pretrain)
 app.command("campaign")(learn_cmds.campaign)
 app.command("report")(learn_cmds.report)
+app.command("viz")(learn_cmds.viz)
 
 
 class UserError(Exception):

@@ -117,9 +117,10 @@ def campaign(
         cfg = with_overrides(campaign_preset(preset or "quick"), overrides)
     on_waypoint = None
     if viz:
+        from semial.campaign.run_folder import RunFolder
         from semial.viz import LiveMission
 
-        live = LiveMission.for_config(cfg)
+        live = LiveMission.for_config(cfg or RunFolder.stored_config(out))
         typer.echo(f"meshcat viewer: {live.url}")
         on_waypoint = live.on_waypoint
     result = run_campaign(
@@ -142,3 +143,15 @@ def report(
 
     path = write_report(runs, out)
     typer.echo(f"wrote {path}")
+
+
+def viz(
+    run: Annotated[Path, typer.Argument(help="A run folder.")],
+    html: Annotated[Path, typer.Option(help="HTML file to write.")],
+    mode: Annotated[str, typer.Option(help="Map colours: class, uncertainty or counts.")] = "class",
+) -> None:
+    """Write one self-contained meshcat HTML file of a run (scene, paths, final map)."""
+    from semial.viz import export_run_html
+
+    path = export_run_html(run, html, mode)
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
