@@ -1,0 +1,352 @@
+"""Training of the Bayesian ERFNet on human and pseudo labels.
+
+AdamW with a one-cycle learning rate whose ``total_steps`` is exactly the number of
+optimizer steps the run is planned for (epochs x steps per epoch); weight decay
+(1 - p) / (2 N) for dropout p and N training images (the MC-dropout prior); batches that mix
+human and pseudo samples at a fixed ratio; a per-source pixel weight in a cross entropy that
+ignores label 255; early stopping on validation mIoU, restoring the best weights.
+
+Retraining from the pre-trained checkpoint (the reference) and fine-tuning are the same
+call: ``train`` updates the model it is given in place, so pass a fresh copy loaded from the
+pre-trained checkpoint to retrain, or the current model to fine-tune.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from semial.metrics import IGNORE_INDEX, confusion_matrix, mean_iou
+from semial.model.erfnet import ERFNet, seeded
+from semial.training.dataset import SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, augment, collate
+
+__all__ = [
+    "EarlyStopping",
+    "EpochRecord",
+    "MixedBatchSampler",
+    "TrainConfig",
+    "TrainResult",
+    "evaluate",
+    "train",
+    "weighted_cross_entropy",
+]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train; the defaults are the reference's Potsdam settings."""
+
+    epochs: int = 100
+    """Most epochs; early stopping may end the run sooner."""
+    batch_size: int = 8
+    """Images per optimizer step."""
+    human_per_batch: int = 6
+    """Human samples per batch; the other batch_size - human_per_batch are pseudo samples.
+    When one of the two pools is empty, whole batches come from the other."""
+    steps_per_epoch: int | None = None
+    """Optimizer steps per epoch; None: ceil(training images / batch_size)."""
+    lr: float = 1e-5
+    """Initial learning rate of the one-cycle schedule."""
+    max_lr: float = 0.05
+    """Peak learning rate of the one-cycle schedule."""
+    final_lr: float = 1e-4
+    """Learning rate of the last step of the one-cycle schedule."""
+    pct_start: float = 0.3
+    """Fraction of the steps spent warming up from lr to max_lr."""
+    weight_decay: float | None = None
+    """AdamW weight decay; None: (1 - p) / (2 N), dropout p, N training images."""
+    human_weight: float = 1.0
+    """Loss weight of a human-labelled pixel."""
+    pseudo_weight: float = 1.0
+    """Loss weight of a pseudo-labelled pixel."""
+    patience: int = 20
+    """Stop after this many epochs without a better validation mIoU."""
+    image_size: int | None = None
+    """Train on (image_size, image_size) px images (RGB area/linear, labels nearest);
+    None: use the images as they are (they must share a size)."""
+    augment: bool = True
+    """Random flips and 90 degree rotations of every training image."""
+    seed: int = 0
+    """Seed of batch order, augmentation and dropout masks."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.patience < 1:
+            raise ValueError("epochs, batch_size and patience must be >= 1")
+        if not 0 <= self.human_per_batch <= self.batch_size:
+            raise ValueError(
+                f"human_per_batch must be in 0..batch_size={self.batch_size}, got "
+                f"{self.human_per_batch}"
+            )
+        if self.steps_per_epoch is not None and self.steps_per_epoch < 1:
+            raise ValueError(f"steps_per_epoch must be None or >= 1, got {self.steps_per_epoch}")
+        if not 0 < self.lr <= self.max_lr or not 0 < self.final_lr:
+            raise ValueError(
+                f"need 0 < lr <= max_lr and final_lr > 0, got lr={self.lr}, "
+                f"max_lr={self.max_lr}, final_lr={self.final_lr}"
+            )
+        if min(self.human_weight, self.pseudo_weight) < 0 or (
+            self.human_weight == 0 and self.pseudo_weight == 0
+        ):
+            raise ValueError("human_weight and pseudo_weight must be >= 0 and not both 0")
+
+    def to_dict(self) -> dict:
+        """Plain data (None values dropped, as TOML has no null)."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class EpochRecord:
+    epoch: int
+    """0-based epoch index."""
+    train_loss: float
+    """Mean weighted cross entropy of the epoch's steps, nats."""
+    val_miou: float
+    """Validation mIoU after the epoch (NaN without a validation set)."""
+    lr: float
+    """Learning rate of the epoch's last step."""
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    best_epoch: int
+    """Epoch whose weights the model holds now (the last one without a validation set)."""
+    best_val_miou: float
+    """Validation mIoU of those weights (NaN without a validation set)."""
+    epochs_run: int
+    steps: int
+    """Optimizer steps taken."""
+    total_steps: int
+    """Steps the one-cycle schedule was planned for (epochs x steps per epoch)."""
+    stopped_early: bool
+    weight_decay: float
+    lrs: tuple[float, ...]
+    """Learning rate of every optimizer step."""
+    history: tuple[EpochRecord, ...]
+
+    def to_dict(self) -> dict:
+        """Plain data for checkpoint metadata and run tables (per-step lrs left out)."""
+        data = asdict(self)
+        data.pop("lrs")
+        return data
+
+
+class EarlyStopping:
+    """Track a score to maximise; ``update`` says whether it improved, ``stop`` whether
+    ``patience`` updates in a row brought no improvement. NaN never improves."""
+
+    def __init__(self, patience: int) -> None:
+        self.patience = patience
+        self.best = -math.inf
+        self.best_index = -1
+        self.bad = 0
+        self._n = 0
+
+    def update(self, value: float) -> bool:
+        improved = value > self.best
+        if improved:
+            self.best, self.best_index, self.bad = value, self._n, 0
+        else:
+            self.bad += 1
+        self._n += 1
+        return improved
+
+    @property
+    def stop(self) -> bool:
+        return self.bad >= self.patience
+
+
+class MixedBatchSampler:
+    """Batches of sample indices: ``human_per_batch`` from the human pool and the rest from
+    the pseudo pool (all from one pool when the other is empty). Each pool is walked in a
+    random order, reshuffled whenever it is used up, so every sample appears once per pass."""
+
+    def __init__(
+        self,
+        human: np.ndarray,
+        pseudo: np.ndarray,
+        batch_size: int,
+        human_per_batch: int,
+        rng: np.random.Generator,
+    ) -> None:
+        if len(human) == 0 and len(pseudo) == 0:
+            raise ValueError("both pools are empty; the training set has no labelled pixel")
+        self._pools = [np.asarray(human, np.int64), np.asarray(pseudo, np.int64)]
+        if len(pseudo) == 0:
+            self.counts = (batch_size, 0)
+        elif len(human) == 0:
+            self.counts = (0, batch_size)
+        else:
+            self.counts = (human_per_batch, batch_size - human_per_batch)
+        self._rng = rng
+        self._order = [np.empty(0, np.int64), np.empty(0, np.int64)]
+
+    def _take(self, pool: int, n: int) -> np.ndarray:
+        out = []
+        while n > 0:
+            if len(self._order[pool]) == 0:
+                self._order[pool] = self._rng.permutation(self._pools[pool])
+            take = self._order[pool][:n]
+            self._order[pool] = self._order[pool][n:]
+            out.append(take)
+            n -= len(take)
+        return np.concatenate(out) if out else np.empty(0, np.int64)
+
+    def next(self) -> np.ndarray:
+        """(batch_size,) indices, human ones first."""
+        return np.concatenate([self._take(0, self.counts[0]), self._take(1, self.counts[1])])
+
+
+def weighted_cross_entropy(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    source: torch.Tensor,
+    human_weight: float,
+    pseudo_weight: float,
+) -> torch.Tensor:
+    """logits (B, K, H, W), labels (B, H, W) int64 (255 ignored), source (B, H, W) uint8 ->
+    scalar sum_i w_i CE_i / sum_i w_i with w = human_weight for human pixels,
+    pseudo_weight for pseudo pixels, 0 for unlabelled pixels."""
+    ce = F.cross_entropy(logits, labels, ignore_index=IGNORE_INDEX, reduction="none")
+    lut = torch.zeros(256, dtype=ce.dtype, device=ce.device)
+    lut[SOURCE_HUMAN] = human_weight
+    lut[SOURCE_PSEUDO] = pseudo_weight
+    w = lut[source.long()] * (labels != IGNORE_INDEX)
+    return (ce * w).sum() / w.sum().clamp_min(1e-12)
+
+
+def evaluate(model: ERFNet, data: LabelledSet, batch_size: int = 8) -> np.ndarray:
+    """Confusion matrix (K, K) int64 of the deterministic prediction (eval mode, no dropout)
+    of every labelled pixel of ``data``; the model's train/eval mode is restored."""
+    k = model.num_classes
+    dev = next(model.parameters()).device
+    conf = np.zeros((k, k), np.int64)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.inference_mode():
+            for start in range(0, len(data), batch_size):
+                chunk = [data[i] for i in range(start, min(start + batch_size, len(data)))]
+                x, y, _ = collate(chunk, dev)
+                pred = model(x).argmax(1)
+                conf += confusion_matrix(y.cpu().numpy(), pred.cpu().numpy(), k)
+    finally:
+        model.train(was_training)
+    return conf
+
+
+def train(
+    model: ERFNet,
+    train_set: LabelledSet,
+    val_set: LabelledSet | None = None,
+    config: TrainConfig = TrainConfig(),  # noqa: B008 (frozen, so a shared default is safe)
+    *,
+    progress: bool = True,
+) -> TrainResult:
+    """Train ``model`` in place on ``train_set``; returns what happened.
+
+    Runs on the model's device. With a validation set, the weights of the epoch with the
+    best validation mIoU are restored at the end and training stops after ``patience``
+    epochs without improvement. The same config (seed) and data give the same weights.
+    """
+    dev = next(model.parameters()).device
+    size = None if config.image_size is None else (config.image_size, config.image_size)
+    train_set = train_set.resized(size)
+    human, pseudo = train_set.pools()
+    n_images = len(human) + len(pseudo)
+    if n_images == 0:
+        raise ValueError("the training set has no labelled pixel; label some images first")
+    expect_depth = model.config.in_channels == 4
+    if train_set.has_depth != expect_depth:
+        raise ValueError(
+            f"the model takes {model.config.in_channels} channels but the training images "
+            f"{'have' if train_set.has_depth else 'lack'} depth"
+        )
+    if val_set is not None:
+        val_set = val_set.resized(size)
+        if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
+            raise ValueError("the validation set has no labelled pixel; pass val_set=None")
+
+    steps_per_epoch = config.steps_per_epoch or math.ceil(n_images / config.batch_size)
+    total_steps = config.epochs * steps_per_epoch
+    weight_decay = (
+        config.weight_decay
+        if config.weight_decay is not None
+        else (1.0 - model.config.dropout) / (2.0 * n_images)
+    )
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=weight_decay)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer,
+        max_lr=config.max_lr,
+        total_steps=total_steps,
+        pct_start=config.pct_start,
+        div_factor=config.max_lr / config.lr,
+        final_div_factor=config.lr / config.final_lr,
+    )
+    rng = np.random.default_rng(config.seed)
+    sampler = MixedBatchSampler(human, pseudo, config.batch_size, config.human_per_batch, rng)
+    stopper = EarlyStopping(config.patience)
+    best_state = None
+    lrs: list[float] = []
+    history: list[EpochRecord] = []
+
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, disable=not progress, transient=True) as bar, seeded(config.seed, dev):
+        task = bar.add_task("training", total=total_steps)
+        for epoch in range(config.epochs):
+            model.train()
+            losses = []
+            for _ in range(steps_per_epoch):
+                batch = [train_set[int(i)] for i in sampler.next()]
+                if config.augment:
+                    batch = [augment(s, rng) for s in batch]
+                x, y, src = collate(batch, dev)
+                loss = weighted_cross_entropy(
+                    model(x), y, src, config.human_weight, config.pseudo_weight
+                )
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(
+                        f"training loss became {loss.item()} at step {len(lrs)}; lower "
+                        f"max_lr (now {config.max_lr}) or check the inputs"
+                    )
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                lrs.append(optimizer.param_groups[0]["lr"])
+                optimizer.step()
+                scheduler.step()
+                losses.append(loss.item())
+                bar.advance(task)
+            miou = float("nan")
+            if val_set is not None:
+                miou = mean_iou(evaluate(model, val_set, config.batch_size))
+                if stopper.update(miou):
+                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            history.append(EpochRecord(epoch, float(np.mean(losses)), miou, lrs[-1]))
+            text = f"epoch {epoch + 1} loss {np.mean(losses):.3f} val mIoU {miou:.3f}"
+            bar.update(task, description=text)
+            if val_set is not None and stopper.stop:
+                break
+    model.eval()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    has_best = val_set is not None and best_state is not None
+    return TrainResult(
+        best_epoch=stopper.best_index if has_best else len(history) - 1,
+        best_val_miou=stopper.best if has_best else float("nan"),
+        epochs_run=len(history),
+        steps=len(lrs),
+        total_steps=total_steps,
+        stopped_early=len(history) < config.epochs,
+        weight_decay=weight_decay,
+        lrs=tuple(lrs),
+        history=tuple(history),
+    )

@@ -1,0 +1,165 @@
+"""Tests of semial.training.trainer: loss, batch mixing, schedule, early stopping, seeding."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from semial.metrics import mean_iou
+from semial.model.erfnet import ERFNetConfig
+from semial.training.dataset import IGNORE_INDEX, SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, Sample
+from semial.training.trainer import (
+    EarlyStopping,
+    MixedBatchSampler,
+    TrainConfig,
+    evaluate,
+    train,
+    weighted_cross_entropy,
+)
+
+torch.set_num_threads(1)
+NET = ERFNetConfig(num_classes=2, width=0.5)
+FAST = TrainConfig(
+    epochs=6, steps_per_epoch=2, lr=1e-3, max_lr=1e-2, final_lr=1e-4, patience=6, seed=0
+)
+
+
+def _halves(n, seed, source=SOURCE_HUMAN, size=16):
+    """Images split at a random column: red left (class 0), green right (class 1)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        cut = int(rng.integers(4, size - 4))
+        labels = np.zeros((size, size), np.uint8)
+        labels[:, cut:] = 1
+        rgb = np.where(labels[..., None] == 0, [200, 40, 40], [40, 200, 40])
+        rgb = (rgb + rng.integers(-30, 30, (size, size, 3))).clip(0, 255).astype(np.uint8)
+        out.append(Sample.from_labels(rgb, labels, source))
+    return out
+
+
+def test_weighted_cross_entropy_by_hand():
+    # pixel A: logits (0, 0), label 0, human -> CE ln 2
+    # pixel B: logits (0, ln 3) -> p = (1/4, 3/4), label 0, pseudo -> CE ln 4
+    # pixel C: ignored. Weights human 1, pseudo 3 -> (ln 2 + 3 ln 4) / 4 = 7 ln 2 / 4
+    logits = torch.tensor([[0.0, 0.0], [0.0, math.log(3)], [5.0, 0.0]]).T.reshape(1, 2, 1, 3)
+    labels = torch.tensor([[[0, 0, IGNORE_INDEX]]])
+    source = torch.tensor([[[SOURCE_HUMAN, SOURCE_PSEUDO, 0]]], dtype=torch.uint8)
+    loss = weighted_cross_entropy(logits, labels, source, 1.0, 3.0)
+    assert loss.item() == pytest.approx(7 * math.log(2) / 4)
+
+
+def test_batches_mix_sources_at_the_ratio():
+    sampler = MixedBatchSampler(
+        np.array([0, 1, 2]), np.array([10, 11, 12, 13, 14]), 8, 6, np.random.default_rng(0)
+    )
+    first = sampler.next()
+    assert sorted(first[:6]) == [0, 0, 1, 1, 2, 2]  # 3 humans, each twice per batch of 6
+    assert set(first[6:]) <= {10, 11, 12, 13, 14} and len(set(first[6:])) == 2
+    # one pass over the pseudo pool before any repeats: batches 1-2 give 4 distinct, then 1 left
+    second = sampler.next()
+    assert len(set(first[6:]) | set(second[6:])) == 4
+
+
+def test_an_empty_pool_is_filled_from_the_other():
+    only_human = MixedBatchSampler(np.arange(8), np.array([]), 8, 6, np.random.default_rng(0))
+    assert sorted(only_human.next()) == list(range(8))
+    only_pseudo = MixedBatchSampler(np.array([]), np.arange(4), 8, 6, np.random.default_rng(0))
+    assert sorted(only_pseudo.next()) == [0, 0, 1, 1, 2, 2, 3, 3]
+
+
+def test_early_stopping_by_hand():
+    stop = EarlyStopping(patience=2)
+    assert [stop.update(v) for v in (0.5, 0.6, 0.55)] == [True, True, False]
+    assert not stop.stop
+    assert not stop.update(float("nan"))
+    assert stop.stop and stop.best == 0.6 and stop.best_index == 1
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="human_per_batch"):
+        TrainConfig(batch_size=4, human_per_batch=6)
+    with pytest.raises(ValueError, match="lr <= max_lr"):
+        TrainConfig(lr=0.1, max_lr=0.01)
+
+
+def test_learns_a_simple_task():
+    model = NET.build(seed=0)
+    data = LabelledSet(_halves(6, 0) + _halves(2, 1, SOURCE_PSEUDO))
+    val = LabelledSet(_halves(4, 2))
+    cfg = TrainConfig(
+        epochs=8, steps_per_epoch=3, lr=2e-3, max_lr=1e-2, final_lr=1e-3, augment=False
+    )
+    result = train(model, data, val, cfg, progress=False)
+    first, last = result.history[0].train_loss, result.history[-1].train_loss
+    assert last < 0.6 * first
+    # a constant prediction scores about 0.24 on this validation set
+    assert result.best_val_miou > 0.4
+    assert not model.training
+
+
+def test_early_stopping_restores_the_best_weights():
+    model = NET.build(seed=0)
+    data = LabelledSet(_halves(6, 0) + _halves(2, 1, SOURCE_PSEUDO))
+    val = LabelledSet(_halves(4, 2))
+    cfg = TrainConfig(
+        epochs=10, steps_per_epoch=3, lr=5e-3, max_lr=2e-2, final_lr=1e-3, patience=2
+    )
+    result = train(model, data, val, cfg, progress=False)
+    vals = [h.val_miou for h in result.history]
+    assert result.stopped_early and result.epochs_run == result.best_epoch + 3
+    assert result.best_val_miou == max(vals) > vals[-1]
+    # the weights the model holds are the best epoch's: re-scoring gives its mIoU
+    assert mean_iou(evaluate(model, val)) == pytest.approx(result.best_val_miou)
+
+
+def test_schedule_steps_and_weight_decay():
+    model = NET.build(seed=0)
+    data = LabelledSet(_halves(5, 0))
+    cfg = TrainConfig(epochs=2, steps_per_epoch=3, lr=1e-4, max_lr=1e-3, final_lr=1e-6)
+    result = train(model, data, None, cfg, progress=False)
+    # the one-cycle schedule is planned for exactly the steps that run
+    assert result.total_steps == result.steps == len(result.lrs) == 6
+    assert result.lrs[0] == pytest.approx(1e-4)
+    assert max(result.lrs) == pytest.approx(1e-3, rel=0.05)
+    assert result.lrs[-1] == pytest.approx(1e-6)
+    # (1 - p) / (2 N) with p = 0.5 and N = 5 images
+    assert result.weight_decay == pytest.approx(0.05)
+    assert result.epochs_run == 2 and math.isnan(result.best_val_miou)
+    assert result.to_dict()["history"][1]["epoch"] == 1
+
+
+def test_default_steps_per_epoch_cover_the_set():
+    cfg = TrainConfig(epochs=1, lr=1e-4, max_lr=1e-3, final_lr=1e-6)
+    result = train(NET.build(), LabelledSet(_halves(9, 0)), None, cfg, progress=True)
+    assert result.steps == 2  # ceil(9 / 8); also runs the progress bar
+
+
+def test_same_seed_same_weights():
+    data = LabelledSet(_halves(4, 0) + _halves(2, 1, SOURCE_PSEUDO))
+    cfg = TrainConfig(epochs=1, steps_per_epoch=2, lr=1e-4, max_lr=1e-3, final_lr=1e-6, seed=4)
+    torch.manual_seed(0)
+    expected = torch.rand(2)
+    torch.manual_seed(0)
+    models = [NET.build(seed=0) for _ in range(3)]
+    train(models[0], data, None, cfg, progress=False)
+    train(models[1], data, None, cfg, progress=False)
+    train(models[2], data, None, TrainConfig(**{**cfg.to_dict(), "seed": 5}), progress=False)
+    assert torch.equal(torch.rand(2), expected)  # global RNG untouched
+    a, b, c = (m.state_dict() for m in models)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not torch.equal(a["head.weight"], c["head.weight"])
+
+
+def test_clear_errors():
+    empty = LabelledSet(
+        [Sample.from_labels(np.zeros((8, 8, 3), np.uint8), np.full((8, 8), IGNORE_INDEX))]
+    )
+    with pytest.raises(ValueError, match="no labelled pixel"):
+        train(NET.build(), empty, None, FAST, progress=False)
+    depth_net = ERFNetConfig(num_classes=2, in_channels=4, width=0.5).build()
+    with pytest.raises(ValueError, match="lack depth"):
+        train(depth_net, LabelledSet(_halves(2, 0)), None, FAST, progress=False)
+    with pytest.raises(ValueError, match="validation set has no labelled pixel"):
+        train(NET.build(), LabelledSet(_halves(2, 0)), empty, FAST, progress=False)
