@@ -42,7 +42,12 @@ class ERFNetConfig:
     width: float = 1.0
     """Channel multiplier: 1.0 gives the paper's 16 / 64 / 128 channels, 0.5 halves them."""
     dropout: float = 0.5
-    """Dropout2d probability p in every non-bottleneck-1d block (MC dropout at test time)."""
+    """Dropout2d probability p (MC dropout at test time)."""
+    dropout_everywhere: bool = False
+    """False: dropout in the 8 dilated encoder blocks at 1/8 resolution, the network's
+    centre (as Bayesian SegNet places it); True: in all 17 non-bottleneck-1d blocks. With
+    p = 0.5 everywhere the network barely learns in a few hundred steps (measured: it could
+    not fit 8 images in 100 steps), so the default keeps the shallow layers deterministic."""
     rgb_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     """Per-channel mean subtracted from RGB in [0, 1]."""
     rgb_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -156,18 +161,19 @@ class ERFNet(nn.Module):
         c1, c2, c3 = config.channels
         p = config.dropout
         enc: list[nn.Module] = [_Downsampler(config.in_channels, c1), _Downsampler(c1, c2)]
-        enc += [_NonBottleneck1d(c2, p, 1) for _ in range(5)]
+        p_shallow = p if config.dropout_everywhere else 0.0
+        enc += [_NonBottleneck1d(c2, p_shallow, 1) for _ in range(5)]
         enc.append(_Downsampler(c2, c3))
         for _ in range(2):
             enc += [_NonBottleneck1d(c3, p, d) for d in (2, 4, 8, 16)]
         self.encoder = nn.Sequential(*enc)
         self.decoder = nn.Sequential(
             _Upsampler(c3, c2),
-            _NonBottleneck1d(c2, p, 1),
-            _NonBottleneck1d(c2, p, 1),
+            _NonBottleneck1d(c2, p_shallow, 1),
+            _NonBottleneck1d(c2, p_shallow, 1),
             _Upsampler(c2, c1),
-            _NonBottleneck1d(c1, p, 1),
-            _NonBottleneck1d(c1, p, 1),
+            _NonBottleneck1d(c1, p_shallow, 1),
+            _NonBottleneck1d(c1, p_shallow, 1),
         )
         self.head = nn.ConvTranspose2d(c1, config.num_classes, 2, stride=2)
         mean = list(config.rgb_mean) + ([config.depth_mean] if config.in_channels == 4 else [])
