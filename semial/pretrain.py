@@ -27,6 +27,7 @@ from sim3d.render import Renderer
 from sim3d.scene import Scene
 
 __all__ = [
+    "crop_intrinsics",
     "random_poses",
     "render_labelled_set",
     "pretrain",
@@ -73,14 +74,18 @@ def pretrain(
     num_val: int,
     altitude_range_m: tuple[float, float],
     epochs: int,
+    crop_size: int | None = None,
     seed: int = 0,
     fov_deg: float = 90.0,
     progress: bool = True,
 ) -> tuple[ERFNet, dict]:
-    """Train a fresh ``preset`` network on ``scene``; returns it and a plain-data report."""
+    """Train a fresh ``preset`` network on ``scene``; returns it and a plain-data report.
+
+    ``image_size`` and ``fov_deg`` describe the mission camera; with ``crop_size`` the
+    training images are its centre crops of that many px (same metres per pixel)."""
     rng = np.random.default_rng(seed)
     train_area, val_area = scene.split(0.25)
-    intrinsics = Intrinsics.from_fov(image_size, image_size, fov_deg)
+    intrinsics = crop_intrinsics(image_size, fov_deg, crop_size or image_size)
     train_set = render_labelled_set(
         train_area, random_poses(train_area, num_train, altitude_range_m, rng), intrinsics
     )
@@ -95,6 +100,7 @@ def pretrain(
         "num_train": num_train,
         "num_val": num_val,
         "image_size": image_size,
+        "crop_size": crop_size or image_size,
         "epochs_run": result.epochs_run,
         "best_val_miou": result.best_val_miou,
     }
@@ -123,6 +129,12 @@ def domain_gap(
     return out
 
 
+def crop_intrinsics(image_size: int, fov_deg: float, crop_size: int) -> Intrinsics:
+    """The camera of a centre crop of ``crop_size`` px from ``image_size`` px images."""
+    half = np.degrees(np.arctan(crop_size / image_size * np.tan(np.radians(fov_deg) / 2)))
+    return Intrinsics.from_fov(crop_size, crop_size, 2 * half)
+
+
 def pretrained_checkpoint(
     model_preset: str,
     scene: str,
@@ -132,6 +144,7 @@ def pretrained_checkpoint(
     num_val: int,
     altitude_range_m: tuple[float, float],
     epochs: int,
+    crop_size: int | None = None,
     progress: bool = True,
     out: str | os.PathLike | None = None,
 ) -> Path:
@@ -150,6 +163,7 @@ def pretrained_checkpoint(
         "num_val": num_val,
         "altitude_range_m": list(altitude_range_m),
         "epochs": epochs,
+        "crop_size": crop_size,
     }
     digest = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
     path = Path(out) if out else cache_dir() / "models" / f"pretrained-{model_preset}-{digest}.pt"
@@ -165,6 +179,7 @@ def pretrained_checkpoint(
         num_val=num_val,
         altitude_range_m=altitude_range_m,
         epochs=epochs,
+        crop_size=crop_size,
         progress=progress,
     )
     save_checkpoint(

@@ -156,6 +156,7 @@ def run_campaign(
         num_val=p.num_val,
         altitude_range_m=p.altitude_range_m,
         epochs=p.epochs,
+        crop_size=min(p.image_size, size),
         progress=progress,
     )
     strategy = config.labelling.strategy

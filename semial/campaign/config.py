@@ -105,13 +105,18 @@ class PretrainConfig:
 
     scene: str = "source"
     """Scene recipe or folder of the source domain."""
-    num_train: int = 96
+    image_size: int = 96
+    """Side of the pre-training images, px: centre crops of the mission camera's view (the
+    same metres per pixel), about 4x cheaper per step than 200 px frames. Measured on the
+    2-core CPU: 800 steps on 96 px crops reach a validation mIoU of ~0.48 in ~3 minutes,
+    where 320 steps on 128 px full frames reached ~0.24."""
+    num_train: int = 128
     """Training images rendered at random poses."""
     num_val: int = 16
     """Validation images (early stopping)."""
     altitude_range_m: tuple[float, float] = (25.0, 40.0)
     """Altitudes of the random poses, metres above the datum."""
-    epochs: int = 12
+    epochs: int = 50
     """Training epochs (early stopping may end sooner)."""
 
 
@@ -181,11 +186,13 @@ PRESETS: dict[str, CampaignConfig] = {
         preset="smoke",
         scene="smoke",
         missions=2,
-        epochs=2,
+        epochs=4,
         mission=MissionConfig(budget_s=90.0, altitude_m=25.0, image_size=96, start_xy=(0.2, 0.2)),
         labelling=LabellingConfig(human_alpha=300, pseudo_alpha=300, self_warmup_images=2),
         evaluation=EvaluationConfig(num_images=6, altitude_m=25.0),
-        pretrain=PretrainConfig(scene="smoke-source", num_train=16, num_val=4, epochs=2),
+        pretrain=PretrainConfig(
+            scene="smoke-source", image_size=64, num_train=48, num_val=4, epochs=20
+        ),
         map=VoxelMapConfig(resolution_xy=0.5, resolution_z=0.5),
     ),
     "quick": CampaignConfig(preset="quick"),
@@ -196,7 +203,7 @@ PRESETS: dict[str, CampaignConfig] = {
         epochs=100,
         mission=MissionConfig(budget_s=1800.0, altitude_m=30.0, image_size=400),
         evaluation=EvaluationConfig(num_images=100),
-        pretrain=PretrainConfig(num_train=400, num_val=50, epochs=50),
+        pretrain=PretrainConfig(image_size=400, num_train=400, num_val=50, epochs=50),
         map=VoxelMapConfig(resolution_xy=0.15, resolution_z=0.3),
     ),
 }

@@ -11,32 +11,40 @@ import typer
 def pretrain(
     out: Annotated[Path, typer.Option(help="Checkpoint file to write (.pt).")],
     preset: Annotated[str, typer.Option(help="Model preset: cpu or paper.")] = "cpu",
-    scene: Annotated[str, typer.Option(help="Source-domain scene folder or recipe.")] = "source",
-    image_size: Annotated[int | None, typer.Option(help="Image side, px (preset's).")] = None,
-    num_train: Annotated[int, typer.Option(help="Training images.")] = 96,
-    num_val: Annotated[int, typer.Option(help="Validation images.")] = 16,
-    epochs: Annotated[int, typer.Option(help="Most epochs.")] = 12,
+    scene: Annotated[str | None, typer.Option(help="Source-domain scene or recipe.")] = None,
+    image_size: Annotated[int | None, typer.Option(help="Mission image side, px.")] = None,
+    crop_size: Annotated[int | None, typer.Option(help="Training crops, px (same m/px).")] = None,
+    num_train: Annotated[int | None, typer.Option(help="Training images.")] = None,
+    epochs: Annotated[int | None, typer.Option(help="Most epochs.")] = None,
     gap_images: Annotated[int, typer.Option(help="Images per style for the gap check.")] = 16,
 ) -> None:
-    """Pre-train the network on a source-style town and report the domain gap."""
+    """Pre-train the network on a source-style town and report the domain gap.
+
+    Unset options take the campaign's PretrainConfig defaults."""
+    from dataclasses import replace
+
+    from semial.campaign import PretrainConfig
     from semial.model import load_checkpoint
     from semial.model.presets import MODEL_PRESETS
     from semial.pretrain import domain_gap, pretrained_checkpoint
 
     if preset not in MODEL_PRESETS:
         raise typer.BadParameter(f"unknown preset {preset!r}; choose {', '.join(MODEL_PRESETS)}")
-    model_preset = MODEL_PRESETS[preset]
-    size = image_size or model_preset.image_size or 200
     if out.exists():
         raise typer.BadParameter(f"{out} exists; choose another --out or delete it")
+    model_preset = MODEL_PRESETS[preset]
+    size = image_size or model_preset.image_size or 200
+    given = {"scene": scene, "image_size": crop_size, "num_train": num_train, "epochs": epochs}
+    cfg = replace(PretrainConfig(), **{k: v for k, v in given.items() if v is not None})
     path = pretrained_checkpoint(
         preset,
-        scene,
+        cfg.scene,
         image_size=size,
-        num_train=num_train,
-        num_val=num_val,
-        altitude_range_m=(25.0, 40.0),
-        epochs=epochs,
+        num_train=cfg.num_train,
+        num_val=cfg.num_val,
+        altitude_range_m=cfg.altitude_range_m,
+        epochs=cfg.epochs,
+        crop_size=min(cfg.image_size, size),
         out=out,
     )
     ckpt = load_checkpoint(path)

@@ -58,7 +58,7 @@ MODEL_PRESETS: dict[str, ModelPreset] = {
         network=ERFNetConfig(width=0.5),
         inference=MCDropoutConfig(num_samples=8, batch_limit=8, input_size=200),
         training=TrainConfig(
-            epochs=15, patience=5, lr=1e-4, max_lr=5e-3, final_lr=1e-5, image_size=200
+            epochs=15, patience=5, lr=1e-4, max_lr=3e-3, final_lr=1e-5, image_size=200
         ),
     ),
     "paper": ModelPreset(

@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-import cma
 import numpy as np
 
 from semial.planning.base import PlanningContext
@@ -222,6 +221,8 @@ class OptimisationPlanner:
         cfg = self.config
         if cfg.generations > 0:
             x0 = np.clip(self.encode(greedy_path), 1e-6, 1 - 1e-6)
+            import cma  # imported here: it takes ~2 s to import
+
             es = cma.CMAEvolutionStrategy(
                 x0,
                 cfg.sigma0,

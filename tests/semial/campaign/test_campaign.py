@@ -13,7 +13,7 @@ import pytest
 from semial.campaign import RunFolderError, campaign_preset, run_campaign, with_overrides
 from semial.config_io import ConfigError
 
-PLANNER = "coverage"
+PLANNER = "frontier"
 
 
 def smoke(**overrides):
