@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+import torch
 
 from semial.campaign import RunFolderError, campaign_preset, run_campaign, with_overrides
 from semial.config_io import ConfigError
@@ -27,9 +28,14 @@ def read_rows(run):
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
+    # One torch thread here and in the subprocesses below: float sums depend on the thread
+    # count, and the resume test compares this run with a killed-and-resumed one.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     out = tmp_path_factory.mktemp("runs") / "smoke"
     result = run_campaign(smoke(), out, progress=False)
-    return out, result
+    yield out, result
+    torch.set_num_threads(threads)
 
 
 def test_smoke_campaign_writes_two_plausible_rows(smoke_run):
@@ -84,7 +90,7 @@ def test_resume_after_sigkill_gives_the_same_metrics(smoke_run, tmp_path):
         str(out),
         "--quiet",
     ]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 600
     state = out / "state.json"

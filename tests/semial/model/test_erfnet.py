@@ -63,9 +63,13 @@ def test_build_is_seeded_and_leaves_global_rng_alone():
     assert not torch.equal(a.head.weight, c.head.weight)
 
 
-def test_every_residual_block_has_dropout_p():
-    model = ERFNetConfig(dropout=0.3).build()
-    drops = [m for m in model.modules() if isinstance(m, nn.Dropout2d)]
+def test_dropout_sits_in_the_centre_or_in_every_residual_block():
+    centre = ERFNetConfig(dropout=0.3).build()
+    drops = [m for m in centre.modules() if isinstance(m, nn.Dropout2d)]
+    assert len(drops) == 8  # the dilated 128-ch encoder blocks at 1/8 resolution
+    assert all(isinstance(m.dropout, nn.Dropout2d) for m in centre.encoder[-8:])
+    everywhere = ERFNetConfig(dropout=0.3, dropout_everywhere=True).build()
+    drops = [m for m in everywhere.modules() if isinstance(m, nn.Dropout2d)]
     assert len(drops) == 5 + 8 + 4  # encoder 64-ch, encoder 128-ch, decoder blocks
     assert {d.p for d in drops} == {0.3}
     assert not any(isinstance(m, nn.Dropout2d) for m in ERFNetConfig(dropout=0).build().modules())
