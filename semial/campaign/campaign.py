@@ -9,6 +9,7 @@ are the ones written to the run folder by the mission before.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -219,7 +220,14 @@ def run_campaign(
         if config.retrain == "pretrained":
             model = load_checkpoint(base, num_classes=k).model
         train_cfg = replace(
-            preset.training, epochs=config.epochs, image_size=None, seed=config.seed * 1000 + m
+            preset.training,
+            epochs=config.epochs,
+            image_size=None,
+            seed=config.seed * 1000 + m,
+            steps_per_epoch=max(
+                math.ceil(len(train_data) / preset.training.batch_size),
+                config.min_steps_per_epoch,
+            ),
         )
         result = train(model, train_data, val_data, train_cfg, progress=progress)
         save_checkpoint(
@@ -279,7 +287,13 @@ def _self_warmup(
     poses = random_poses(world.area, n, (alt, alt), rng)
     data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
     preset = MODEL_PRESETS[config.model]
-    cfg = replace(preset.training, epochs=config.epochs, image_size=None, seed=config.seed)
+    cfg = replace(
+        preset.training,
+        epochs=config.epochs,
+        image_size=None,
+        seed=config.seed,
+        steps_per_epoch=max(math.ceil(n / preset.training.batch_size), config.min_steps_per_epoch),
+    )
     train(model, data, None, cfg, progress=progress)
     state = run.state()
     cost = data.label_cost()

@@ -44,7 +44,7 @@ class MissionConfig:
     """Side of the square camera images, px (the network sees them as they are)."""
     fov_deg: float = 90.0
     """Horizontal (= vertical) field of view of the camera, degrees."""
-    stream_interval_s: float = 0.0
+    stream_interval_s: float = 6.0
     """Also capture an image every this many seconds along each leg; they are fused into
     the map and used as pseudo-labelled images (0: images at waypoints only)."""
     max_waypoints: int = 100
@@ -140,6 +140,9 @@ class CampaignConfig:
     """Model preset (``semial.model.MODEL_PRESETS``): network, MC dropout, training."""
     epochs: int = 10
     """Re-training epochs after each mission (early stopping may end sooner)."""
+    min_steps_per_epoch: int = 10
+    """At least this many optimizer steps per epoch, however few images there are yet (with
+    a dozen images an epoch is otherwise 2 steps, and re-training changes nothing)."""
     retrain: str = "pretrained"
     """``pretrained``: re-train from the pre-trained checkpoint after each mission (the
     reference); ``finetune``: continue from the current model."""
