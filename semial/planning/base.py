@@ -22,6 +22,8 @@ configs declare what the planner needs (``uses_map``) instead of being probed fo
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -37,6 +39,9 @@ __all__ = [
     "PlannerConfig",
     "PlanningContext",
     "StartError",
+    "check_altitudes",
+    "check_at_least",
+    "check_positive",
     "check_start",
 ]
 
@@ -132,3 +137,21 @@ def check_start(ctx: PlanningContext, position: np.ndarray) -> np.ndarray:
             "above the take-off point at a height inside the altitude limits"
         )
     return p
+
+
+def check_positive(field: str, value: float) -> None:
+    """PathPlanningError unless the config field ``field`` is a finite number > 0."""
+    if not (math.isfinite(value) and value > 0):
+        raise PathPlanningError(f"{field} must be > 0, got {value}")
+
+
+def check_at_least(field: str, value: int, minimum: int) -> None:
+    """PathPlanningError unless the config field ``field`` is at least ``minimum``."""
+    if value < minimum:
+        raise PathPlanningError(f"{field} must be >= {minimum}, got {value}")
+
+
+def check_altitudes(altitudes_m: Sequence[float]) -> None:
+    """PathPlanningError unless ``altitudes_m`` is a non-empty sequence of finite heights."""
+    if not altitudes_m or not all(math.isfinite(a) for a in altitudes_m):
+        raise PathPlanningError(f"altitudes_m must be finite heights, got {altitudes_m}")

@@ -20,21 +20,14 @@ best ones in order until one fits.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext
-from semial.planning.information import (
-    InformationConfig,
-    MissionMemory,
-    check_request,
-    first_fitting_leg,
-    lift_to_floor,
-)
-from semial.planning.paths import Leg, PathPlanningError
+from semial.planning.base import PlanningContext, check_altitudes, check_positive
+from semial.planning.information import InformationConfig, InformativePlanner, lift_at_heights
+from semial.planning.paths import PathPlanningError
 
 __all__ = ["FrontierConfig", "FrontierPlanner", "frontier_candidates"]
 
@@ -94,10 +87,8 @@ class FrontierConfig:
     """The information criterion."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.spacing_m) and self.spacing_m > 0):
-            raise PathPlanningError(f"spacing_m must be > 0, got {self.spacing_m}")
-        if not self.altitudes_m or not all(math.isfinite(a) for a in self.altitudes_m):
-            raise PathPlanningError(f"altitudes_m must be finite heights, got {self.altitudes_m}")
+        check_positive("spacing_m", self.spacing_m)
+        check_altitudes(self.altitudes_m)
         if self.travel_time_scale_s is not None and not self.travel_time_scale_s > 0:
             raise PathPlanningError(
                 f"travel_time_scale_s must be > 0 or None, got {self.travel_time_scale_s}"
@@ -112,14 +103,11 @@ class FrontierConfig:
         return FrontierPlanner(self, ctx)
 
 
-class FrontierPlanner:
+class FrontierPlanner(InformativePlanner):
     """Global frontier planner (see the module docstring); one per mission."""
 
     def __init__(self, config: FrontierConfig, ctx: PlanningContext) -> None:
-        self.config = config
-        self.model = config.information.build(ctx)
-        self.memory = MissionMemory()
-        self._done = False
+        super().__init__(config, ctx)
         self.last_candidates: np.ndarray | None = None
         """Candidate positions (M, 3) of the last step, best utility first."""
         self.last_utility: np.ndarray | None = None
@@ -134,48 +122,35 @@ class FrontierPlanner:
         w, h = ctx.size_m
         inside = (front[:, 0] >= 0) & (front[:, 0] <= w) & (front[:, 1] >= 0) & (front[:, 1] <= h)
         alts = np.array(sorted(set(cfg.altitudes_m)))
-
-        def poses(xy: np.ndarray) -> np.ndarray:
-            xyz = np.column_stack([np.repeat(xy, len(alts), axis=0), np.tile(alts, len(xy))])
-            return lift_to_floor(ctx, xyz)
-
-        xyz = poses(front[inside])
+        xyz = lift_at_heights(ctx, front[inside], alts)
         if len(xyz) < cfg.min_candidates:
             c_in = (centres[:, 0] <= w) & (centres[:, 1] <= h)
-            xyz = np.concatenate([xyz, poses(centres[c_in])])
+            xyz = np.concatenate([xyz, lift_at_heights(ctx, centres[c_in], alts)])
         if len(xyz) > cfg.max_candidates:
             xyz = xyz[np.sort(rng.choice(len(xyz), cfg.max_candidates, replace=False))]
         return xyz
 
-    def next_leg(
+    def goals(
         self,
         ctx: PlanningContext,
         position: np.ndarray,
         budget_left_s: float,
         rng: np.random.Generator,
-    ) -> Leg | None:
-        position = check_request(ctx, position, budget_left_s, self.config.name)
-        if self._done:
-            return None
+    ) -> np.ndarray:
+        """The candidates within the budget's straight-line reach, best utility first."""
         cfg, vmap = self.config, ctx.map
-        info = cfg.information
-        self.memory.record(
-            self.model.views(vmap, position[None]), info.simulated_count, info.count == "voxel"
-        )
+        self.record_view(ctx, position)
         self.model.refresh(vmap, self.memory)
         xyz = self.candidates(ctx, rng)
         dist = np.linalg.norm(xyz - position, axis=1)
         t = ctx.flight.leg_time(dist)
         xyz, t = xyz[t <= budget_left_s], t[t <= budget_left_s]
-        leg = None
-        if len(xyz):
-            score = self.model.score(self.model.views(vmap, xyz), self.memory)
-            utility = score
-            if cfg.travel_time_scale_s is not None:
-                utility = score / (1.0 + t / cfg.travel_time_scale_s)
-            order = np.argsort(-utility, kind="stable")
-            self.last_candidates, self.last_utility = xyz[order], utility[order]
-            leg = first_fitting_leg(ctx, position, xyz[order], budget_left_s, rng, cfg.max_attempts)
-        if leg is None:
-            self._done = True
-        return leg
+        if not len(xyz):
+            return xyz
+        score = self.model.score(self.model.views(vmap, xyz), self.memory)
+        utility = score
+        if cfg.travel_time_scale_s is not None:
+            utility = score / (1.0 + t / cfg.travel_time_scale_s)
+        order = np.argsort(-utility, kind="stable")
+        self.last_candidates, self.last_utility = xyz[order], utility[order]
+        return xyz[order]

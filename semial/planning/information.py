@@ -59,12 +59,15 @@ from sim3d.camera import Intrinsics
 __all__ = [
     "InformationConfig",
     "InformationModel",
+    "InformativePlanner",
     "MissionMemory",
     "PoseTable",
     "Views",
+    "altitude_levels",
     "check_request",
     "first_fitting_leg",
     "footprint_overlap",
+    "lift_at_heights",
     "lift_to_floor",
     "nadir_poses",
     "sequence_information",
@@ -448,6 +451,21 @@ def lift_to_floor(ctx: PlanningContext, xyz: np.ndarray) -> np.ndarray:
     return p[np.isfinite(p[:, 2]) & (p[:, 2] <= hi)]
 
 
+def altitude_levels(ctx: PlanningContext, altitudes_m) -> np.ndarray:
+    """The distinct heights (K,) metres of ``altitudes_m`` clipped to the altitude limits,
+    ascending."""
+    lo, hi = ctx.altitude_limits
+    return np.unique(np.clip(np.asarray(altitudes_m, np.float64), lo, hi))
+
+
+def lift_at_heights(ctx: PlanningContext, xy: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
+    """Candidate positions at every height of ``heights_m`` (K,) metres above each of
+    ``xy`` (N, 2) metres, xy by xy, through :func:`lift_to_floor` -> (M, 3), M <= N K."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    z = np.asarray(heights_m)
+    return lift_to_floor(ctx, np.column_stack([np.repeat(xy, len(z), axis=0), np.tile(z, len(xy))]))
+
+
 def first_fitting_leg(
     ctx: PlanningContext,
     position: np.ndarray,
@@ -471,3 +489,55 @@ def first_fitting_leg(
         if leg.time_s <= budget_left_s:
             return leg
     return None
+
+
+class InformativePlanner:
+    """What the map-based planners share; one per mission.
+
+    ``next_leg`` checks the request (:func:`check_request`), asks :meth:`goals` for goals in
+    preference order and returns the leg to the first that fits (:func:`first_fitting_leg`,
+    ``config.max_attempts`` legs at most); when none fits, the mission is over for good.
+    Subclasses implement :meth:`goals`; their config has ``name``, ``information`` (the
+    criterion, built into ``model``) and ``max_attempts``.
+    """
+
+    def __init__(self, config, ctx: PlanningContext) -> None:
+        self.config = config
+        self.model = config.information.build(ctx)
+        self.memory = MissionMemory()
+        """The images this mission has taken (see :meth:`record_view`)."""
+        self._done = False
+
+    def record_view(self, ctx: PlanningContext, position: np.ndarray) -> None:
+        """Remember the image taken at ``position`` (3,) metres in ``memory``."""
+        info = self.config.information
+        self.memory.record(
+            self.model.views(ctx.map, position[None]), info.simulated_count, info.count == "voxel"
+        )
+
+    def goals(
+        self,
+        ctx: PlanningContext,
+        position: np.ndarray,
+        budget_left_s: float,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """Goals (M, 3) metres for the next leg from ``position`` (3,), best first; M = 0
+        when nothing is worth flying to."""
+        raise NotImplementedError(f"{type(self).__name__} must implement goals()")
+
+    def next_leg(
+        self,
+        ctx: PlanningContext,
+        position: np.ndarray,
+        budget_left_s: float,
+        rng: np.random.Generator,
+    ) -> Leg | None:
+        position = check_request(ctx, position, budget_left_s, self.config.name)
+        if self._done:
+            return None
+        goals = self.goals(ctx, position, budget_left_s, rng)
+        leg = first_fitting_leg(ctx, position, goals, budget_left_s, rng, self.config.max_attempts)
+        if leg is None:
+            self._done = True
+        return leg

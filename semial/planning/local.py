@@ -22,15 +22,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext
-from semial.planning.information import (
-    InformationConfig,
-    MissionMemory,
-    check_request,
-    first_fitting_leg,
-    lift_to_floor,
-)
-from semial.planning.paths import Leg, PathPlanningError
+from semial.planning.base import PlanningContext, check_at_least
+from semial.planning.information import InformationConfig, InformativePlanner, lift_to_floor
+from semial.planning.paths import PathPlanningError
 from sim3d.camera import Intrinsics, footprint_size
 
 __all__ = ["DIRECTIONS", "LocalConfig", "LocalPlanner", "border_intrinsics"]
@@ -77,14 +71,13 @@ class LocalConfig:
             raise PathPlanningError(f"border must lie in (0, 0.5], got {self.border}")
         if not math.isfinite(self.altitude_m):
             raise PathPlanningError(f"altitude_m must be finite, got {self.altitude_m}")
-        if self.max_attempts < 1:
-            raise PathPlanningError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        check_at_least("max_attempts", self.max_attempts, 1)
 
     def build(self, ctx: PlanningContext) -> LocalPlanner:
         return LocalPlanner(self, ctx)
 
 
-class LocalPlanner:
+class LocalPlanner(InformativePlanner):
     """Greedy border follower (see the module docstring); one per mission."""
 
     def __init__(self, config: LocalConfig, ctx: PlanningContext) -> None:
@@ -94,33 +87,24 @@ class LocalPlanner:
                 f"local altitude {config.altitude_m} m lies outside the altitude limits "
                 f"[{lo}, {hi}] m; change altitude_m or the FlightConfig"
             )
-        self.config = config
-        self.model = config.information.build(ctx)
+        super().__init__(config, ctx)
         self.strip = border_intrinsics(ctx.intrinsics, config.information.rays, config.border)
-        self.memory = MissionMemory()
-        self._done = False
         self.last_scores: np.ndarray | None = None
         """Information (4,) of the borders north, west, south, east at the last step."""
 
-    def next_leg(
+    def goals(
         self,
         ctx: PlanningContext,
         position: np.ndarray,
         budget_left_s: float,
         rng: np.random.Generator,
-    ) -> Leg | None:
-        position = check_request(ctx, position, budget_left_s, self.config.name)
-        if self._done:
-            return None
+    ) -> np.ndarray:
+        """The goals ``step`` footprints towards each border, best border first."""
         vmap, cfg = ctx.map, self.config
         self.model.refresh(vmap, self.memory)  # counts of the images before this one
         here = np.repeat(position[None], 4, axis=0)
         strips = self.model.views(vmap, here, _YAWS, self.strip)
-        self.memory.record(
-            self.model.views(vmap, position[None]),
-            cfg.information.simulated_count,
-            cfg.information.count == "voxel",
-        )
+        self.record_view(ctx, position)
         fw, fh = footprint_size(ctx.intrinsics, max(position[2] - ctx.ground_z_m, 1.0))
         reach = cfg.step * np.where(DIRECTIONS[:, 0] != 0, fw, fh)
         goals = np.column_stack(
@@ -134,16 +118,4 @@ class LocalPlanner:
         scores = self.model.score(strips)
         self.last_scores = scores
         order = np.argsort(-scores, kind="stable")
-        lifted = []
-        for k in order:
-            g = lift_to_floor(ctx, goals[k])
-            if len(g):
-                lifted.append(g[0])
-        leg = None
-        if lifted:
-            leg = first_fitting_leg(
-                ctx, position, np.array(lifted), budget_left_s, rng, cfg.max_attempts
-            )
-        if leg is None:
-            self._done = True
-        return leg
+        return lift_to_floor(ctx, goals[order])

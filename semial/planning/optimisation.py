@@ -31,16 +31,20 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext
+from semial.planning.base import (
+    PlanningContext,
+    check_altitudes,
+    check_at_least,
+    check_positive,
+)
 from semial.planning.information import (
     MIN_MOVE_M,
     InformationConfig,
-    MissionMemory,
-    check_request,
-    first_fitting_leg,
-    lift_to_floor,
+    InformativePlanner,
+    altitude_levels,
+    lift_at_heights,
 )
-from semial.planning.paths import Leg, PathPlanningError
+from semial.planning.paths import PathPlanningError
 
 __all__ = ["OptimisationConfig", "OptimisationPlanner", "OptimisationResult"]
 
@@ -87,36 +91,28 @@ class OptimisationConfig:
                 "need horizon >= 1, population >= 2, generations >= 0, got "
                 f"{self.horizon}, {self.population}, {self.generations}"
             )
-        if not (math.isfinite(self.lattice_m) and self.lattice_m > 0):
-            raise PathPlanningError(f"lattice_m must be > 0, got {self.lattice_m}")
+        check_positive("lattice_m", self.lattice_m)
         if not 0 < self.sigma0 <= 0.5:
             raise PathPlanningError(f"sigma0 must lie in (0, 0.5], got {self.sigma0}")
-        if not self.altitudes_m or not all(math.isfinite(a) for a in self.altitudes_m):
-            raise PathPlanningError(f"altitudes_m must be finite heights, got {self.altitudes_m}")
-        if self.max_attempts < 1:
-            raise PathPlanningError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        check_altitudes(self.altitudes_m)
+        check_at_least("max_attempts", self.max_attempts, 1)
 
     def build(self, ctx: PlanningContext) -> OptimisationPlanner:
         return OptimisationPlanner(self, ctx)
 
 
-class OptimisationPlanner:
+class OptimisationPlanner(InformativePlanner):
     """Receding-horizon CMA-ES planner (see the module docstring); one per mission."""
 
     def __init__(self, config: OptimisationConfig, ctx: PlanningContext) -> None:
-        self.config = config
-        self.model = config.information.build(ctx)
-        self.memory = MissionMemory()
+        super().__init__(config, ctx)
         w, h = ctx.size_m
         lo, hi = ctx.altitude_limits
         self._lo = np.array([0.0, 0.0, lo])
         self._span = np.array([w, h, hi - lo])
-        gx = _axis(w, config.lattice_m)
-        gy = _axis(h, config.lattice_m)
-        alts = np.clip(np.array(sorted(set(config.altitudes_m))), lo, hi)
-        xx, yy, zz = np.meshgrid(gx, gy, np.unique(alts), indexing="ij")
-        self.lattice = lift_to_floor(ctx, np.column_stack([xx.ravel(), yy.ravel(), zz.ravel()]))
-        self._done = False
+        xx, yy = np.meshgrid(_axis(w, config.lattice_m), _axis(h, config.lattice_m), indexing="ij")
+        xy = np.column_stack([xx.ravel(), yy.ravel()])
+        self.lattice = lift_at_heights(ctx, xy, altitude_levels(ctx, config.altitudes_m))
         self.last: OptimisationResult | None = None
 
     # --- objective ------------------------------------------------------------------------
@@ -254,33 +250,22 @@ class OptimisationPlanner:
         result = OptimisationResult(greedy_path, greedy_value, best_path, best_value, evaluations)
         return result, first_order
 
-    def next_leg(
+    def goals(
         self,
         ctx: PlanningContext,
         position: np.ndarray,
         budget_left_s: float,
         rng: np.random.Generator,
-    ) -> Leg | None:
-        position = check_request(ctx, position, budget_left_s, self.config.name)
-        if self._done:
-            return None
-        info = self.config.information
-        self.memory.record(
-            self.model.views(ctx.map, position[None]), info.simulated_count, info.count == "voxel"
-        )
+    ) -> np.ndarray:
+        """The first waypoint of the best path, of the greedy path, then the lattice by
+        marginal rate."""
+        self.record_view(ctx, position)
         self.model.refresh(ctx.map, self.memory)
         result, fallback = self.optimise(ctx, position, budget_left_s, rng)
         self.last = result
-        leg = None
-        if result is not None:
-            first = [result.path[:1], result.greedy_path[:1], self.lattice[fallback]]
-            goals = np.concatenate(first)
-            leg = first_fitting_leg(
-                ctx, position, goals, budget_left_s, rng, self.config.max_attempts
-            )
-        if leg is None:
-            self._done = True
-        return leg
+        if result is None:
+            return np.zeros((0, 3))
+        return np.concatenate([result.path[:1], result.greedy_path[:1], self.lattice[fallback]])
 
 
 def _axis(extent: float, spacing: float) -> np.ndarray:

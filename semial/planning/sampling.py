@@ -37,15 +37,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext
+from semial.planning.base import PlanningContext, check_altitudes, check_positive
 from semial.planning.information import (
     MIN_MOVE_M,
     InformationConfig,
-    MissionMemory,
-    check_request,
-    first_fitting_leg,
+    InformativePlanner,
+    altitude_levels,
 )
-from semial.planning.paths import Leg, PathPlanningError
+from semial.planning.paths import PathPlanningError
 
 __all__ = ["SamplingConfig", "SamplingPlanner", "SearchTree", "motions"]
 
@@ -90,12 +89,10 @@ class SamplingConfig:
     """The information criterion (24 x 24 rays: the lattice holds hundreds of poses)."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.grid_m) and self.grid_m > 0):
-            raise PathPlanningError(f"grid_m must be > 0, got {self.grid_m}")
+        check_positive("grid_m", self.grid_m)
         if not self.step_units or any(int(s) != s or s < 1 for s in self.step_units):
             raise PathPlanningError(f"step_units must be positive integers, got {self.step_units}")
-        if not self.altitudes_m or not all(math.isfinite(a) for a in self.altitudes_m):
-            raise PathPlanningError(f"altitudes_m must be finite heights, got {self.altitudes_m}")
+        check_altitudes(self.altitudes_m)
         if self.horizon < 1 or self.iterations < 1 or self.max_nodes < 2:
             raise PathPlanningError(
                 "need horizon >= 1, iterations >= 1 and max_nodes >= 2, got "
@@ -150,17 +147,13 @@ class SearchTree:
         return k
 
 
-class SamplingPlanner:
+class SamplingPlanner(InformativePlanner):
     """MCTS planner (see the module docstring); one per mission."""
 
     def __init__(self, config: SamplingConfig, ctx: PlanningContext) -> None:
-        self.config = config
-        self.model = config.information.build(ctx)
-        self.memory = MissionMemory()
+        super().__init__(config, ctx)
         self.motions = motions(tuple(int(s) for s in config.step_units))
-        lo, hi = ctx.altitude_limits
-        self.levels = np.unique(np.clip(np.array(config.altitudes_m, np.float64), lo, hi))
-        self._done = False
+        self.levels = altitude_levels(ctx, config.altitudes_m)
         self.tree: SearchTree | None = None
         """The last step's search tree (for inspection)."""
 
@@ -313,32 +306,19 @@ class SamplingPlanner:
 
         return sorted(kids, key=key)
 
-    def next_leg(
+    def goals(
         self,
         ctx: PlanningContext,
         position: np.ndarray,
         budget_left_s: float,
         rng: np.random.Generator,
-    ) -> Leg | None:
-        position = check_request(ctx, position, budget_left_s, self.config.name)
-        if self._done:
-            return None
-        info = self.config.information
-        self.memory.record(
-            self.model.views(ctx.map, position[None]),
-            info.simulated_count,
-            info.count == "voxel",
-        )
+    ) -> np.ndarray:
+        """The poses of the root's children, best first (:meth:`ranked_children`)."""
+        self.record_view(ctx, position)
         self.model.refresh(ctx.map, self.memory)
         tree, lattice = self.search(ctx, position, budget_left_s, rng)
         self.tree = tree
         kids = self.ranked_children(tree)
-        leg = None
-        if kids:
-            goals = lattice[tree.pose[np.array(kids)]]
-            leg = first_fitting_leg(
-                ctx, position, goals, budget_left_s, rng, self.config.max_attempts
-            )
-        if leg is None:
-            self._done = True
-        return leg
+        if not kids:
+            return np.zeros((0, 3))
+        return lattice[tree.pose[np.array(kids)]]

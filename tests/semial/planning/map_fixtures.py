@@ -6,12 +6,15 @@ from collections.abc import Callable
 import numpy as np
 
 from semial.mapping import VoxelMap, VoxelMapConfig, backproject
+from semial.planning import PlanningContext
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.render import Renderer
 from sim3d.scene import Scene
 
 NUM_CLASSES = 3
 CAMERA = Intrinsics.from_fov().scaled(0.2)  # 80 x 80 px frames for fusion
+TOWER = (50, 70, 35, 55, 45.0)
+"""The box (x0, x1, y0, y1, top) of the planner tests' default scene (see conftest.py)."""
 
 
 def box_scene(boxes=(), size=(120, 90), gsd=1.0) -> Scene:
@@ -59,6 +62,15 @@ def east_uncertain(x, y):
     return np.where(x > 60.0, 0.8, 0.1).astype(np.float32)
 
 
+def fuse_leg_end(
+    renderer: Renderer,
+    uncertainty: Callable[[np.ndarray, np.ndarray], np.ndarray] = east_uncertain,
+) -> Callable:
+    """The ``fuse(ctx, leg)`` of :func:`fly`: fuse the nadir frame at the leg's end into
+    ``ctx.map``."""
+    return lambda ctx, leg: fuse_at(ctx.map, renderer, leg.end[None], uncertainty)
+
+
 def lawn(scene: Scene, z: float = 30.0, spacing: float = 40.0) -> np.ndarray:
     """A coverage-like grid of positions (N, 3) over the scene at height z."""
     w, h = scene.size_m
@@ -66,6 +78,16 @@ def lawn(scene: Scene, z: float = 30.0, spacing: float = 40.0) -> np.ndarray:
     ys = np.arange(spacing / 2, h, spacing)
     xx, yy = np.meshgrid(xs, ys)
     return np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, z)])
+
+
+def mapped_context(
+    scene: Scene,
+    renderer: Renderer,
+    uncertainty: Callable[[np.ndarray, np.ndarray], np.ndarray] = east_uncertain,
+) -> PlanningContext:
+    """A fresh context whose map is fused from ``lawn(scene)`` with ``uncertainty``."""
+    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), uncertainty)
+    return PlanningContext.from_scene(scene, map=vmap)
 
 
 def fly(planner, ctx, start, budget_s: float, seed: int = 0, fuse=None, max_legs: int = 200):

@@ -10,7 +10,7 @@ from semial.planning.coverage import CoverageConfig, coverage_waypoints
 from semial.planning.paths import PathPlanningError
 from sim3d.render import Renderer
 from sim3d.scene import Scene
-from tests.semial.planning.map_fixtures import east_uncertain, empty_map, fuse_at
+from tests.semial.planning.map_fixtures import east_uncertain, empty_map, fuse_at, fuse_leg_end
 
 GSD = 1.0
 TOWER = (50, 70, 35, 55, 45.0)  # taller than the coverage altitude
@@ -62,7 +62,7 @@ def test_registered_planner_conforms(name, budget_s, renderer):
             START,
             budget_s,
             seed=1,
-            on_leg=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+            on_leg=fuse_leg_end(renderer),
         )
     else:
         report = check_planner(

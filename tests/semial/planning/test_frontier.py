@@ -5,21 +5,9 @@ from semial.planning import PlanningContext
 from semial.planning.frontier import FrontierConfig, frontier_candidates
 from semial.planning.information import InformationConfig
 from semial.planning.paths import PathPlanningError
-from sim3d.render import Renderer
-from tests.semial.planning.map_fixtures import box_scene, east_uncertain, empty_map, fly, fuse_at
+from tests.semial.planning.map_fixtures import empty_map, fly, fuse_at, fuse_leg_end
 
-TOWER = (50, 70, 35, 55, 45.0)
 START = np.array([15.0, 45.0, 30.0])
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return box_scene((TOWER,))
-
-
-@pytest.fixture(scope="module")
-def renderer(scene):
-    return Renderer(scene)
 
 
 def west_known(scene, renderer):
@@ -79,7 +67,7 @@ def test_whole_mission_within_budget_then_none(scene, renderer):
         ctx,
         START,
         200.0,
-        fuse=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+        fuse=fuse_leg_end(renderer),
     )
     assert len(legs) >= 2 and 0.8 * 200 < budget.spent_s <= 200.0
     rng = np.random.default_rng(0)

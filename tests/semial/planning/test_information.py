@@ -13,26 +13,7 @@ from semial.planning.information import (
 )
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import camera_pose
-from sim3d.render import Renderer
-from tests.semial.planning.map_fixtures import box_scene, east_uncertain, empty_map, fuse_at, lawn
-
-TOWER = (50, 70, 35, 55, 45.0)
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return box_scene((TOWER,))
-
-
-@pytest.fixture(scope="module")
-def renderer(scene):
-    return Renderer(scene)
-
-
-@pytest.fixture
-def mapped(scene, renderer):
-    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), east_uncertain)
-    return PlanningContext.from_scene(scene, map=vmap)
+from tests.semial.planning.map_fixtures import empty_map
 
 
 def test_nadir_poses_match_camera_pose():
@@ -96,67 +77,67 @@ def test_empty_map_scores_the_exploration_bonus(scene):
     np.testing.assert_allclose(model.score(views), [2.0])
 
 
-def test_uncertain_region_scores_higher_and_c_u_is_the_mean(mapped):
-    model = InformationConfig().build(mapped)
-    model.refresh(mapped.map)
-    u = mapped.map.uncertainties()
+def test_uncertain_region_scores_higher_and_c_u_is_the_mean(ctx):
+    model = InformationConfig().build(ctx)
+    model.refresh(ctx.map)
+    u = ctx.map.uncertainties()
     assert model.c_u == pytest.approx(u.mean())
     assert 0.1 < model.c_u < 0.8
-    views = model.views(mapped.map, np.array([[20.0, 45.0, 20.0], [100.0, 45.0, 20.0]]))
+    views = model.views(ctx.map, np.array([[20.0, 45.0, 20.0], [100.0, 45.0, 20.0]]))
     assert views.unknown.sum() == 0
     west, east = model.score(views)
     assert west == pytest.approx(0.1, rel=1e-3) and east == pytest.approx(0.8, rel=1e-3)
 
 
-def test_altitude_is_left_to_the_criterion(mapped):
+def test_altitude_is_left_to_the_criterion(ctx):
     # uniform content scores alike at every height (same pixels, coarser ground)
-    model = InformationConfig().build(mapped)
-    model.refresh(mapped.map)
-    views = model.views(mapped.map, np.array([[90.0, 45.0, 15.0], [90.0, 45.0, 30.0]]))
+    model = InformationConfig().build(ctx)
+    model.refresh(ctx.map)
+    views = model.views(ctx.map, np.array([[90.0, 45.0, 15.0], [90.0, 45.0, 30.0]]))
     low, high = model.score(views)
     assert low == pytest.approx(0.8, rel=1e-3)
     # from 30 m the footprint reaches west of x = 60 m, where the model is confident
     assert high < low
 
 
-def test_training_counts_lower_the_score(mapped):
-    model = InformationConfig().build(mapped)
+def test_training_counts_lower_the_score(ctx):
+    model = InformationConfig().build(ctx)
     at = np.array([[100.0, 45.0, 20.0]])
-    model.refresh(mapped.map)
-    before = model.score(model.views(mapped.map, at))[0]
-    ids = model.views(mapped.map, at).voxel_ids[0]
-    mapped.map.add_train_counts(np.unique(ids[ids >= 0]), 1.0)
-    model.refresh(mapped.map)
-    after = model.score(model.views(mapped.map, at))[0]
+    model.refresh(ctx.map)
+    before = model.score(model.views(ctx.map, at))[0]
+    ids = model.views(ctx.map, at).voxel_ids[0]
+    ctx.map.add_train_counts(np.unique(ids[ids >= 0]), 1.0)
+    model.refresh(ctx.map)
+    after = model.score(model.views(ctx.map, at))[0]
     rays = model.rays
     # sum n = rays (one count per ray's voxel): the ratio drops by 1 / (rays + 1)
     assert after == pytest.approx(before / (rays + 1), rel=1e-3)
 
 
-def test_mission_memory_discounts_images_taken(mapped):
-    model = InformationConfig().build(mapped)
+def test_mission_memory_discounts_images_taken(ctx):
+    model = InformationConfig().build(ctx)
     memory = MissionMemory()
     at = np.array([[100.0, 45.0, 20.0]])
-    model.refresh(mapped.map, memory)
-    fresh = model.score(model.views(mapped.map, at), memory)[0]
-    memory.record(model.views(mapped.map, at), 1.0, per_voxel=False)
-    model.refresh(mapped.map, memory)
-    again = model.score(model.views(mapped.map, at), memory)[0]
+    model.refresh(ctx.map, memory)
+    fresh = model.score(model.views(ctx.map, at), memory)[0]
+    memory.record(model.views(ctx.map, at), 1.0, per_voxel=False)
+    model.refresh(ctx.map, memory)
+    again = model.score(model.views(ctx.map, at), memory)[0]
     assert again < fresh / 10
 
 
 @pytest.mark.parametrize("count", ["ray", "voxel"])
-def test_pose_table_equals_path_scoring(mapped, count):
+def test_pose_table_equals_path_scoring(ctx, count):
     rng = np.random.default_rng(0)
-    model = InformationConfig(count=count).build(mapped)
+    model = InformationConfig(count=count).build(ctx)
     positions = np.column_stack(
         [rng.uniform(0, 120, 30), rng.uniform(0, 90, 30), rng.uniform(46, 55, 30)]
     )
     memory = MissionMemory()
-    memory.record(model.views(mapped.map, positions[:1]), 1.0, count == "voxel")
-    mapped.map.add_train_counts(np.arange(0, mapped.map.num_voxels, 5), 2.0)
-    model.refresh(mapped.map, memory)
-    views = model.views(mapped.map, positions)
+    memory.record(model.views(ctx.map, positions[:1]), 1.0, count == "voxel")
+    ctx.map.add_train_counts(np.arange(0, ctx.map.num_voxels, 5), 2.0)
+    model.refresh(ctx.map, memory)
+    views = model.views(ctx.map, positions)
     paths = rng.integers(0, 30, (12, 3))
     table = model.pose_table(views, memory).path_values(paths)
     direct = model.score_paths(views.take(paths.reshape(-1)), (12, 3), memory)
@@ -164,21 +145,21 @@ def test_pose_table_equals_path_scoring(mapped, count):
     assert np.all(direct[:, 0] > 0)
 
 
-def test_lift_to_floor_raises_and_drops(mapped):
-    lifted = lift_to_floor(mapped, np.array([[60.0, 45.0, 20.0], [5.0, 5.0, 5.0], [-5, 5, 20]]))
+def test_lift_to_floor_raises_and_drops(ctx):
+    lifted = lift_to_floor(ctx, np.array([[60.0, 45.0, 20.0], [5.0, 5.0, 5.0], [-5, 5, 20]]))
     assert lifted.shape == (2, 3)
-    assert lifted[0, 2] >= 45.0 + mapped.flight.config.clearance_m  # over the tower
-    assert lifted[1, 2] == mapped.altitude_limits[0]
+    assert lifted[0, 2] >= 45.0 + ctx.flight.config.clearance_m  # over the tower
+    assert lifted[1, 2] == ctx.altitude_limits[0]
 
 
-def test_config_and_request_errors(mapped, scene):
+def test_config_and_request_errors(ctx, scene):
     with pytest.raises(PathPlanningError, match="form must be"):
         InformationConfig(form="sum")
     with pytest.raises(PathPlanningError, match="unknown_bonus must be > 0"):
         InformationConfig(unknown_bonus=0.0)
     with pytest.raises(PathPlanningError, match="budget_left_s must be a finite number"):
-        check_request(mapped, np.array([5.0, 5.0, 30.0]), -1.0, "local")
+        check_request(ctx, np.array([5.0, 5.0, 30.0]), -1.0, "local")
     with pytest.raises(StartError, match="closer than the clearance"):
-        check_request(mapped, np.array([60.0, 45.0, 40.0]), 10.0, "local")
+        check_request(ctx, np.array([60.0, 45.0, 40.0]), 10.0, "local")
     with pytest.raises(PathPlanningError, match="ctx.map is None"):
         check_request(PlanningContext.from_scene(scene), np.array([5.0, 5.0, 30.0]), 1.0, "x")

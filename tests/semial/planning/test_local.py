@@ -5,14 +5,12 @@ from semial.planning import PlanningContext, StartError, planner_config
 from semial.planning.local import DIRECTIONS, LocalConfig, border_intrinsics
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import Intrinsics
-from sim3d.render import Renderer
 from tests.semial.planning.map_fixtures import (
     box_scene,
     east_uncertain,
-    empty_map,
     fly,
-    fuse_at,
-    lawn,
+    fuse_leg_end,
+    mapped_context,
 )
 
 HOUSE = (10, 25, 10, 20, 20.0)
@@ -20,17 +18,8 @@ HOUSE = (10, 25, 10, 20, 20.0)
 
 @pytest.fixture(scope="module")
 def scene():
+    """Overrides conftest's scene: a low house instead of the tower."""
     return box_scene((HOUSE,))
-
-
-@pytest.fixture(scope="module")
-def renderer(scene):
-    return Renderer(scene)
-
-
-def mapped(scene, renderer, uncertainty=east_uncertain):
-    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), uncertainty)
-    return PlanningContext.from_scene(scene, map=vmap)
 
 
 def test_border_intrinsics_span_the_top_strip():
@@ -48,7 +37,7 @@ def test_border_intrinsics_span_the_top_strip():
 @pytest.mark.parametrize("uncertain_east", [True, False])
 def test_moves_towards_the_border_of_higher_uncertainty(scene, renderer, uncertain_east):
     landscape = east_uncertain if uncertain_east else (lambda x, y: east_uncertain(120 - x, y))
-    ctx = mapped(scene, renderer, landscape)
+    ctx = mapped_context(scene, renderer, landscape)
     planner = LocalConfig().build(ctx)
     start = np.array([60.0, 45.0, 30.0])
     leg = planner.next_leg(ctx, start, 500.0, np.random.default_rng(0))
@@ -62,14 +51,14 @@ def test_moves_towards_the_border_of_higher_uncertainty(scene, renderer, uncerta
 
 
 def test_whole_mission_within_budget_then_none(scene, renderer):
-    ctx = mapped(scene, renderer)
+    ctx = mapped_context(scene, renderer)
     planner = LocalConfig().build(ctx)
     legs, budget = fly(
         planner,
         ctx,
         [60.0, 45.0, 30.0],
         150.0,
-        fuse=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+        fuse=fuse_leg_end(renderer),
     )
     assert 0 < budget.spent_s <= 150.0 and len(legs) >= 3
     assert planner.next_leg(ctx, legs[-1].end, budget.remaining_s, np.random.default_rng(0)) is None
@@ -79,7 +68,7 @@ def test_whole_mission_within_budget_then_none(scene, renderer):
 
 
 def test_bad_input(scene, renderer):
-    ctx = mapped(scene, renderer)
+    ctx = mapped_context(scene, renderer)
     rng = np.random.default_rng(0)
     planner = planner_config("local").build(ctx)
     with pytest.raises(PathPlanningError, match="budget_left_s must be a finite number"):

@@ -1,37 +1,11 @@
 import numpy as np
 import pytest
 
-from semial.planning import PlanningContext
 from semial.planning.optimisation import OptimisationConfig
 from semial.planning.paths import PathPlanningError
-from sim3d.render import Renderer
-from tests.semial.planning.map_fixtures import (
-    box_scene,
-    east_uncertain,
-    empty_map,
-    fly,
-    fuse_at,
-    lawn,
-)
+from tests.semial.planning.map_fixtures import fly, fuse_leg_end
 
-TOWER = (50, 70, 35, 55, 45.0)
 START = np.array([10.0, 45.0, 30.0])
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return box_scene((TOWER,))
-
-
-@pytest.fixture(scope="module")
-def renderer(scene):
-    return Renderer(scene)
-
-
-@pytest.fixture
-def ctx(scene, renderer):
-    vmap = fuse_at(empty_map(scene), renderer, lawn(scene, 30.0, 40.0), east_uncertain)
-    return PlanningContext.from_scene(scene, map=vmap)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -88,7 +62,7 @@ def test_whole_mission_within_budget_then_none(ctx, renderer):
         ctx,
         START,
         120.0,
-        fuse=lambda c, leg: fuse_at(c.map, renderer, leg.end[None], east_uncertain),
+        fuse=fuse_leg_end(renderer),
     )
     assert len(legs) >= 2 and budget.spent_s <= 120.0
     rng = np.random.default_rng(0)
