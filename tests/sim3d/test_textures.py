@@ -82,7 +82,7 @@ def test_label_instances_splits_components_per_class():
 
 def checker_layout(n=128):
     labels = np.full((n, n), 2, np.uint8)  # low vegetation
-    labels[:, n // 2:] = 3  # tree
+    labels[:, n // 2 :] = 3  # tree
     return labels
 
 
@@ -112,10 +112,11 @@ def test_each_roof_draws_its_own_colour():
     labels = np.full((100, 100), 0, np.uint8)
     for i in range(5):
         for j in range(5):
-            labels[i * 20 + 3:i * 20 + 17, j * 20 + 3:j * 20 + 17] = 1
+            labels[i * 20 + 3 : i * 20 + 17, j * 20 + 3 : j * 20 + 17] = 1
     mats = np.where(labels == 1, Material.ROOF_TILE, Material.AUTO).astype(np.uint8)
-    rgb = synthesize_rgb(labels, None, 0.15, STYLES["source"], np.random.default_rng(1),
-                         materials=mats)
+    rgb = synthesize_rgb(
+        labels, None, 0.15, STYLES["source"], np.random.default_rng(1), materials=mats
+    )
     inst = label_instances(labels)
     means = [rgb[inst == k].mean(axis=0) for k in np.unique(inst[labels == 1])]
     assert len(means) == 25
@@ -145,11 +146,13 @@ def test_ignore_pixels_are_neutral_grey():
 def test_synthesize_rgb_refuses_mismatched_rasters():
     labels = checker_layout(32)
     with pytest.raises(ValueError, match="heights"):
-        synthesize_rgb(labels, np.zeros((8, 8), np.float32), 0.15, STYLES["source"],
-                       np.random.default_rng(0))
+        synthesize_rgb(
+            labels, np.zeros((8, 8), np.float32), 0.15, STYLES["source"], np.random.default_rng(0)
+        )
     with pytest.raises(ValueError, match="uint8"):
-        synthesize_rgb(labels.astype(np.int64), None, 0.15, STYLES["source"],
-                       np.random.default_rng(0))
+        synthesize_rgb(
+            labels.astype(np.int64), None, 0.15, STYLES["source"], np.random.default_rng(0)
+        )
 
 
 def test_styles_are_valid_and_distinct():

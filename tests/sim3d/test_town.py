@@ -6,8 +6,12 @@ from sim3d.scene import Scene
 from sim3d.town import DISTRICTS, TownConfig, generate_layout, generate_town
 
 POTSDAM_FRACTIONS = {
-    "impervious": 0.29, "building": 0.27, "low_vegetation": 0.23,
-    "tree": 0.15, "car": 0.02, "clutter": 0.04,
+    "impervious": 0.29,
+    "building": 0.27,
+    "low_vegetation": 0.23,
+    "tree": 0.15,
+    "car": 0.02,
+    "clutter": 0.04,
 }
 BUILDING, TREE, CAR = 1, 3, 4
 
@@ -137,8 +141,14 @@ def test_unknown_style_names_the_known_ones():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"district_mix": (1, 1, 1)}, {"district_mix": (0, 0, 0, 0)}, {"gsd": 0},
-               {"construction_sites": -1}, {"terrain_amplitude_m": -1}],
+    "kwargs",
+    [
+        {"district_mix": (1, 1, 1)},
+        {"district_mix": (0, 0, 0, 0)},
+        {"gsd": 0},
+        {"construction_sites": -1},
+        {"terrain_amplitude_m": -1},
+    ],
 )
 def test_bad_config_fields_are_refused(kwargs):
     with pytest.raises(ValueError):

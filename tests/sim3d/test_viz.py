@@ -1,7 +1,6 @@
 """sim3d.viz: meshcat views, the exported HTML, and what a real browser draws from it."""
 
 import base64
-import re
 import shutil
 import subprocess
 import tempfile
@@ -10,7 +9,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import umsgpack
 
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.scene import Scene
@@ -22,6 +20,7 @@ from sim3d.viz import (
     frustum_segments,
     hex_colour,
 )
+from tests.fixtures import decode_commands
 
 REPO = Path(__file__).resolve().parents[2]
 INSTALL_CHROMIUM = REPO / "scripts" / "install_chromium.sh"
@@ -46,13 +45,6 @@ def green_town() -> Scene:
 
 PATH = np.array([[5, 5, 30], [45, 5, 30], [45, 45, 30], [5, 45, 30]], float)
 VOXELS = np.stack(np.meshgrid(np.arange(5, 15), np.arange(5, 15), [2.0]), -1).reshape(-1, 3)
-
-
-def decode_commands(html: str) -> dict[str, dict]:
-    """The meshcat commands inlined in an exported page, by (command type, path)."""
-    blobs = re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', html)
-    cmds = [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
-    return {(c["type"], c["path"]): c for c in cmds}
 
 
 def attribute(geometry: dict, name: str, dtype, item_size: int) -> np.ndarray:

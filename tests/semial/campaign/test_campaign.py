@@ -144,3 +144,29 @@ def test_missing_scene_folder_is_a_clear_error(tmp_path):
 
     with pytest.raises(SceneError, match="no scene recipe"):
         run_campaign(smoke(scene=str(tmp_path / "nowhere")), tmp_path / "run", progress=False)
+
+
+def test_viz_exports_the_run_and_streams_a_mission(smoke_run, tmp_path):
+    import numpy as np
+
+    from semial.campaign.mission import MissionLog
+    from semial.mapping import load_map
+    from semial.viz import LiveMission, export_run_html
+    from tests.fixtures import decode_commands
+
+    out, _ = smoke_run
+    html = export_run_html(out, tmp_path / "run.html")
+    assert 1e5 < html.stat().st_size < 20e6
+    paths = {path for _, path in decode_commands(html.read_text())}
+    assert {"/sim3d/missions/mission_00", "/sim3d/missions/mission_01", "/sim3d/map"} <= paths
+
+    live = LiveMission(smoke(), update_map_every=1)
+    try:
+        assert live.url.startswith("http://127.0.0.1:")
+        with np.load(out / "paths" / "mission_00.npz") as data:
+            log = MissionLog(waypoints=list(data["waypoints"]), path=[data["path"]])
+        live.on_waypoint(0, log, load_map(out / "maps" / "mission_00.npz"))
+        paths = {path for _, path in decode_commands(live.viewer.static_html())}
+        assert {"/sim3d/missions/00", "/sim3d/camera", "/sim3d/map"} <= paths
+    finally:
+        live.viewer.close()

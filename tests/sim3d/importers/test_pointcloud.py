@@ -29,7 +29,9 @@ def make_points():
     keep = ~((gx > 8) & (gy > 4))
     parts = [(gx[keep], gy[keep], 100.0, 2, GREY)]
     for (x0, x1, y0, y1), z, code, col in (
-        (BUILDING, 106.0, 6, RED), (TREE, 105.0, 1, GREEN), (CAR, 101.2, 1, GREY),
+        (BUILDING, 106.0, 6, RED),
+        (TREE, 105.0, 1, GREEN),
+        (CAR, 101.2, 1, GREY),
     ):
         parts.append((*_grid(x0, x1, y0, y1), z, code, col))
     xs, ys, zs, cs, rgbs = [], [], [], [], []
@@ -137,10 +139,14 @@ def test_orthophoto_replaces_colours_where_it_overlaps(tmp_path, coloured):
     ortho = tmp_path / "ortho.tif"
     blue = np.zeros((16, 12, 3), np.uint8)
     blue[..., 2] = 250  # covers the western half (x 0..6 m) at the scene's GSD
-    tifffile.imwrite(ortho, blue, extratags=[
-        (33550, "d", 3, (0.5, 0.5, 0.0), False),
-        (33922, "d", 6, (0, 0, 0, E0, N0 + 8.0, 0), False),
-    ])
+    tifffile.imwrite(
+        ortho,
+        blue,
+        extratags=[
+            (33550, "d", 3, (0.5, 0.5, 0.0), False),
+            (33922, "d", 6, (0, 0, 0, E0, N0 + 8.0, 0), False),
+        ],
+    )
     scene = PointCloudConfig((coloured,), rgb=ortho).build()
     assert scene.gsd == 0.5  # taken from the orthophoto
     assert np.all(scene.rgb[:, :12] == (0, 0, 250))

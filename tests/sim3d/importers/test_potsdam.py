@@ -142,10 +142,14 @@ def test_georeferenced_tiles_placed_by_their_tags(tmp_path):
     _write_tile(tmp_path, 2, 11, _labels_b(), np.zeros((H, W), np.float32), rgb_value=200)
     for c, x0 in ((10, 1000.0 + W * 0.05), (11, 1000.0)):
         path = tmp_path / "2_Ortho_RGB" / f"top_potsdam_2_{c}_RGB.tif"
-        tifffile.imwrite(path, tifffile.imread(path), extratags=[
-            (33550, "d", 3, (0.05, 0.05, 0.0), False),
-            (33922, "d", 6, (0, 0, 0, x0, 5000.0, 0), False),
-        ])
+        tifffile.imwrite(
+            path,
+            tifffile.imread(path),
+            extratags=[
+                (33550, "d", 3, (0.05, 0.05, 0.0), False),
+                (33922, "d", 6, (0, 0, 0, x0, 5000.0, 0), False),
+            ],
+        )
     scene = PotsdamConfig(tmp_path, ((2, 10), (2, 11))).build()
     np.testing.assert_array_equal(scene.labels[:, :W], _labels_b())
     np.testing.assert_array_equal(scene.labels[:, W:], _labels_a())

@@ -170,8 +170,8 @@ def test_cli_import_rasters(tmp_path, ortho):
     dsm = geotiff(tmp_path / "dsm.tif", plane(10, 15, 0.5), 0.5)
     out = tmp_path / "scene"
     result = CliRunner().invoke(
-        app, ["scene", "import", "rasters", "--rgb", str(ortho), "--dsm", str(dsm),
-              "--out", str(out)],
+        app,
+        ["scene", "import", "rasters", "--rgb", str(ortho), "--dsm", str(dsm), "--out", str(out)],
     )
     assert result.exit_code == 0, result.output
     assert "7.5 x 5.0 m" in result.output
