@@ -28,7 +28,7 @@ from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.presets import MODEL_PRESETS
 from semial.planning import PlanningContext, planner_config
-from semial.pretrain import pretrained_checkpoint, random_poses, render_labelled_set
+from semial.pretrain import random_poses, render_labelled_set
 from semial.training import LabelledSet, train
 from sim3d.camera import Intrinsics
 from sim3d.flight import FlightConfig
@@ -149,17 +149,7 @@ def run_campaign(
     size = config.mission.image_size
     p = config.pretrain
     console.log(f"pre-trained model ({config.model} preset, {p.scene} scene)...")
-    pretrained = pretrained_checkpoint(
-        config.model,
-        p.scene,
-        image_size=size,
-        num_train=p.num_train,
-        num_val=p.num_val,
-        altitude_range_m=p.altitude_range_m,
-        epochs=p.epochs,
-        crop_size=min(p.image_size, size),
-        progress=progress,
-    )
+    pretrained = p.checkpoint(config.model, size, progress=progress)
     strategy = config.labelling.strategy
     done = run.completed
     human: dict[str, np.ndarray] = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from semial.config_io import ConfigError, from_plain, to_plain
 from semial.mapping import VoxelMapConfig
@@ -118,6 +119,26 @@ class PretrainConfig:
     """Altitudes of the random poses, metres above the datum."""
     epochs: int = 50
     """Training epochs (early stopping may end sooner)."""
+
+    def checkpoint(
+        self, model_preset: str, image_size: int, progress: bool = True, out=None
+    ) -> Path:
+        """The pre-trained checkpoint of these settings for ``model_preset`` and mission
+        images of ``image_size`` px (cached; trained on first use, or written to ``out``)."""
+        from semial.pretrain import pretrained_checkpoint
+
+        return pretrained_checkpoint(
+            model_preset,
+            self.scene,
+            image_size=image_size,
+            num_train=self.num_train,
+            num_val=self.num_val,
+            altitude_range_m=self.altitude_range_m,
+            epochs=self.epochs,
+            crop_size=min(self.image_size, image_size),
+            progress=progress,
+            out=out,
+        )
 
 
 @dataclass(frozen=True)

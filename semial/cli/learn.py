@@ -26,7 +26,7 @@ def pretrain(
     from semial.campaign import PretrainConfig
     from semial.model import load_checkpoint
     from semial.model.presets import MODEL_PRESETS
-    from semial.pretrain import domain_gap, pretrained_checkpoint
+    from semial.pretrain import domain_gap
 
     if preset not in MODEL_PRESETS:
         raise typer.BadParameter(f"unknown preset {preset!r}; choose {', '.join(MODEL_PRESETS)}")
@@ -36,17 +36,7 @@ def pretrain(
     size = image_size or model_preset.image_size or 200
     given = {"scene": scene, "image_size": crop_size, "num_train": num_train, "epochs": epochs}
     cfg = replace(PretrainConfig(), **{k: v for k, v in given.items() if v is not None})
-    path = pretrained_checkpoint(
-        preset,
-        cfg.scene,
-        image_size=size,
-        num_train=cfg.num_train,
-        num_val=cfg.num_val,
-        altitude_range_m=cfg.altitude_range_m,
-        epochs=cfg.epochs,
-        crop_size=min(cfg.image_size, size),
-        out=out,
-    )
+    path = cfg.checkpoint(preset, size, out=out)
     ckpt = load_checkpoint(path)
     report = ckpt.metadata["pretrain"]
     typer.echo(
