@@ -173,13 +173,14 @@ def bench_300(quick: bool) -> None:
                 t = time.perf_counter()
                 base.fuse(f.depth, f.pose, cam, probs, unc)
                 base_ms.append((time.perf_counter() - t) * 1e3)
+                in_crop = len(frames) - 1  # a frame whose footprint lies inside the crop
     print(f"frames fused: {len(frames)}, voxels: {vmap.num_voxels:,}")
     print(
         f"fusion, median ms per frame:            {np.median(fuse_ms):7.1f}   "
         f"(numpy np.add.at dense grid: {np.median(base_ms):7.1f}; target <= 15)"
     )
-    # Re-fuse a frame many times for a steadier median.
-    d, p, pr, u, _ = frames[len(frames) // 2]
+    # Re-fuse a frame (inside the baseline's crop) many times for a steadier median.
+    d, p, pr, u, _ = frames[in_crop]
     ours = median_ms(lambda: vmap.fuse(d, p, cam, pr, u), 15)
     cpu = median_cpu_ms(lambda: vmap.fuse(d, p, cam, pr, u), 15)
     base_fuse = base.fuse

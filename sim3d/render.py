@@ -18,7 +18,7 @@ from sim3d.classes import IGNORE
 from sim3d.mesh import terrain_mesh
 from sim3d.scene import Scene
 
-__all__ = ["Frame", "NoiseConfig", "Renderer"]
+__all__ = ["Frame", "NoiseConfig", "Renderer", "pinhole_rays"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,19 +101,7 @@ class Renderer:
         self, poses: np.ndarray, intrinsics: Intrinsics
     ) -> tuple[np.ndarray, np.ndarray]:
         """(rays (P, H*W, 6) float32 origin + direction, depth (P, H, W) float32)."""
-        poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
-        k = o3d.core.Tensor(intrinsics.matrix)
-        # Open3D builds pinhole rays in C++ through pixel centres with camera-frame z = 1,
-        # exactly as sim3d.camera.ray_directions, so t_hit is the z-depth.
-        rays = np.empty((len(poses), intrinsics.height * intrinsics.width, 6), np.float32)
-        for i, pose in enumerate(poses):
-            rays[i] = (
-                o3d.t.geometry.RaycastingScene.create_rays_pinhole(
-                    k, o3d.core.Tensor(_world_to_camera(pose)), intrinsics.width, intrinsics.height
-                )
-                .numpy()
-                .reshape(-1, 6)
-            )
+        rays = pinhole_rays(poses, intrinsics)
         hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         depth = hits["t_hit"].numpy().reshape(len(poses), intrinsics.height, intrinsics.width)
         return rays, depth
@@ -181,6 +169,26 @@ def _add_noise(
     if np.any(sigma):
         depth = (depth + rng.normal(0.0, 1.0, depth.shape) * sigma).astype(np.float32)
     return rgb, depth
+
+
+def pinhole_rays(poses: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """Rays (P, H*W, 6) float32 (origin, direction) of P poses (P, 4, 4) T_world_cam.
+
+    Open3D builds them in C++ through pixel centres with camera-frame z = 1, exactly as
+    :func:`sim3d.camera.ray_directions`, so a ray parameter t is the z-depth in metres.
+    """
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+    k = o3d.core.Tensor(intrinsics.matrix)
+    rays = np.empty((len(poses), intrinsics.height * intrinsics.width, 6), np.float32)
+    for i, pose in enumerate(poses):
+        rays[i] = (
+            o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+                k, o3d.core.Tensor(_world_to_camera(pose)), intrinsics.width, intrinsics.height
+            )
+            .numpy()
+            .reshape(-1, 6)
+        )
+    return rays
 
 
 def _world_to_camera(pose: np.ndarray) -> np.ndarray:

@@ -34,8 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
+import torch
 
-from sim3d.camera import Intrinsics, ray_directions
+from semial.mapping.threads import one_torch_thread
+from sim3d.camera import Intrinsics
+from sim3d.render import pinhole_rays
 
 __all__ = ["MapRender", "Surface", "Visibility", "heightfield_quads"]
 
@@ -232,15 +235,8 @@ class Surface:
             raise ValueError(
                 f"poses must be finite (P, 4, 4) T_world_cam matrices, got shape {poses.shape}"
             )
-        d = ray_directions(intrinsics).reshape(-1, 3)
-        rot = poses[:, :3, :3].astype(np.float32)
-        count, n = len(poses), len(d)
-        rays = np.empty((count, n, 6), np.float32)
-        rays[..., :3] = poses[:, None, :3, 3]
-        dw = d[None, :, 0, None] * rot[:, None, :, 0]
-        dw += d[None, :, 1, None] * rot[:, None, :, 1]
-        dw += d[None, :, 2, None] * rot[:, None, :, 2]
-        rays[..., 3:] = dw
+        rays = pinhole_rays(poses, intrinsics)
+        count, n = rays.shape[:2]
         scene = self.scene
         t = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))["t_hit"].numpy()
         t = t.reshape(count, n)
@@ -292,7 +288,10 @@ class Surface:
         ids = ids.reshape(hw)
         observed = ids >= 0
         sel = np.maximum(ids, 0).reshape(-1)
-        probs = np.exp(vmap._log_probs[sel]).reshape(*hw, -1)
+        with one_torch_thread():  # torch's vectorised exp: ~3x numpy's float32 exp here
+            log_probs = torch.from_numpy(vmap._log_probs)
+            probs = log_probs.index_select(0, torch.from_numpy(sel)).exp_().numpy()
+        probs = probs.reshape(*hw, -1)
         probs[~observed] = 0.0
         labels = vmap._labels[sel].reshape(hw)
         labels[~observed] = 255

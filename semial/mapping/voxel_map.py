@@ -24,11 +24,11 @@ about one z layer of a block, so most of each block would be empty (about 8x the
 
 Fusion of one frame aggregates all pixels of one voxel in one vectorised step: pixels are
 deduplicated with a dense "stamp" array over the frame's voxel bounding box (a hash of its
-own when the box is too large), each voxel's sum of log-likelihoods, pixel count,
-uncertainty sum and training-pixel count come from ``np.bincount`` (one call for all K
-classes; ``torch.index_add_`` measured no faster on 2 busy cores),
-and only the touched voxels are updated. Every pixel counts (the reference counted a voxel
-once per frame however many pixels hit it).
+own when the box is too large); each voxel's sums of log-likelihoods come from torch (its
+vectorised log, one ``scatter_add_`` per class over contiguous rows), its pixel count,
+uncertainty sum and training-pixel count from ``np.bincount``, and only the touched voxels
+are updated. Every pixel counts (the reference counted a voxel once per frame however many
+pixels hit it).
 
 Belief update (multi-class occupancy-grid style, in log space): measurement probabilities
 are clipped to [prob_min, prob_max]; log L_k += sum over the voxel's pixels of log p_k;
@@ -43,8 +43,10 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import torch
 
 from semial.mapping.index import VoxelIndex
+from semial.mapping.threads import one_torch_thread
 from sim3d.camera import Intrinsics, ray_directions
 
 __all__ = ["FuseStats", "MapError", "VoxelMap", "VoxelMapConfig", "backproject"]
@@ -308,7 +310,7 @@ class VoxelMap:
                 "check the pose and depth units or build a larger map"
             )
         if outside:
-            pix, keys, q = pix[inside], keys[inside], q[:, inside]
+            pix, keys, q = pix[inside], keys[inside], tuple(a[inside] for a in q)
         if not len(pix):
             return FuseStats(0, outside, 0, 0)
         k = self.num_classes
@@ -334,7 +336,7 @@ class VoxelMap:
         tm: np.ndarray | None,
         outside: int,
     ) -> FuseStats:
-        """keys (n,) int64, q (3, n) int64 voxel coordinates, p (n, K) probabilities,
+        """keys (n,) int64, q (3 x (n,) int32) voxel coordinates, p (n, K) probabilities,
         u (n,) uncertainty, tm (n,) bool or None."""
         first, local = self._dedupe(keys, q)
         m = len(first)
@@ -347,18 +349,9 @@ class VoxelMap:
             self._hits[fresh] = 0
             self._train[fresh] = 0.0
             self._labels[fresh] = 0
-        cfg = self.config
-        k = self.num_classes
-        loglik = np.clip(p, np.float32(cfg.prob_min), np.float32(cfg.prob_max))
-        np.log(loglik, out=loglik)
-        # Sums per (class, voxel), laid out (K, m) for fast class reductions.
-        sum_ll = np.empty((k, m))
-        for c in range(k):
-            sum_ll[c] = np.bincount(local, weights=loglik[:, c], minlength=m)
-        belief = self._log_probs[ids].T + sum_ll
-        belief = _normalise(belief, np.float32(np.log(cfg.belief_min)))
+        belief = self._belief_update(ids, p, local, m)
+        self._labels[ids] = _argmax_rows(belief)
         self._log_probs[ids] = belief.T
-        self._labels[ids] = np.argmax(belief, axis=0)
         count = np.bincount(local, minlength=m)
         sum_u = np.bincount(local, weights=u, minlength=m)
         old = self._hits[ids].astype(np.int64)
@@ -371,21 +364,55 @@ class VoxelMap:
         self._update_columns(ids)
         return FuseStats(len(keys), outside, m, int(new))
 
-    def _dedupe(self, keys: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """keys (n,) int64 with coordinates q (3, n) -> (first pixel of each distinct key
-        (m,), local id per pixel (n,) int32)."""
-        ix, iy, iz = q
-        lo = np.array([ix.min(), iy.min(), iz.min()])
-        ext = np.array([ix.max(), iy.max(), iz.max()]) - lo + 1
+    def _belief_update(
+        self, ids: np.ndarray, p: np.ndarray, local: np.ndarray, m: int
+    ) -> np.ndarray:
+        """New normalised log beliefs (K, m) float32 of voxels ``ids`` (m,) from the pixel
+        probabilities p (n, K) of local voxel ``local`` (n,) int64.
+
+        The per-pixel log and the per-voxel sums run in torch: its vectorised log is ~2.5x
+        numpy's float32 log here, and ``scatter_add_`` sums one class of all pixels in one
+        pass (the layers stay numpy; torch only borrows their memory). One torch thread:
+        these ops are a few ms, and torch's thread pool waiting on a busy second core made
+        them ~10x slower on this 2-core machine.
+        """
+        cfg = self.config
+        if p.dtype != np.float32 or not p.flags.writeable:
+            p = p.astype(np.float32)  # torch borrows only writeable float32 memory
+        with one_torch_thread():
+            # (K, n): each class's pixels contiguous, for a fast scatter_add_ per class.
+            loglik = torch.empty(p.shape[::-1]).copy_(torch.from_numpy(p).t())  # never p itself
+            loglik.clamp_(cfg.prob_min, cfg.prob_max).log_()
+            index = torch.from_numpy(local)
+            belief = torch.from_numpy(self._log_probs[ids].T.copy())  # (K, m)
+            for c in range(self.num_classes):
+                belief[c].scatter_add_(0, index, loglik[c])
+            return _normalise(belief, float(np.log(cfg.belief_min))).numpy()
+
+    def _dedupe(
+        self, keys: np.ndarray, q: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """keys (n,) int64 with voxel coordinates q (3 x (n,) int32) -> (first pixel of each
+        distinct key (m,), local id per pixel (n,) int64)."""
+        lo = [int(a.min()) for a in q]
+        ext = [int(a.max()) - b + 1 for a, b in zip(q, lo, strict=True)]
         n = len(keys)
-        if int(np.prod(ext)) > _STAMP_LIMIT:
+        if ext[0] * ext[1] * ext[2] > _STAMP_LIMIT:
             local_index = VoxelIndex(n)
             local, m = local_index.insert_or_find(keys)
+            local = local.astype(np.int64)
             first = np.full(m, n, np.int64)
             np.minimum.at(first, local, np.arange(n))
             return first, local
-        lin = ((ix - lo[0]) * ext[1] + (iy - lo[1])) * ext[2] + (iz - lo[2])
-        size = int(lin.max()) + 1
+        # Position in the frame's bounding box; int32 is enough (box <= _STAMP_LIMIT).
+        lin = q[0] - np.int32(lo[0])
+        lin *= np.int32(ext[1])
+        lin += q[1]
+        lin -= np.int32(lo[1])
+        lin *= np.int32(ext[2])
+        lin += q[2]
+        lin -= np.int32(lo[2])
+        size = ext[0] * ext[1] * ext[2]
         if self._stamp is None or len(self._stamp) < size:
             size = min(1 << int(np.ceil(np.log2(max(size, 1 << 16)))), _STAMP_LIMIT)
             self._stamp = np.full(size, -1, np.int32)
@@ -395,7 +422,7 @@ class VoxelMap:
         first = np.flatnonzero(stamp[lin] == order)
         ul = lin[first]
         stamp[ul] = np.arange(len(first), dtype=np.int32)
-        local = stamp[lin]
+        local = stamp[lin].astype(np.int64)
         stamp[ul] = -1
         return first, local
 
@@ -435,8 +462,8 @@ class VoxelMap:
 
     def _frame_keys(
         self, depth: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Valid pixels of a frame -> (keys (n,) int64, voxel coordinates (3, n) int64,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+        """Valid pixels of a frame -> (keys (n,) int64, voxel coordinates (3 x (n,) int32),
         pixel indices (n,), inside (n,) bool).
 
         The same geometry as :func:`backproject`, folded per axis into one affine map from
@@ -445,26 +472,37 @@ class VoxelMap:
         flat = depth.reshape(-1)
         with np.errstate(invalid="ignore"):
             pix = np.flatnonzero(flat > 0)
-        z = flat[pix].astype(np.float32, copy=False)
+        everything = len(pix) == len(flat)
+        z = flat if everything else flat[pix]
+        z = z.astype(np.float32, copy=False)
         if not np.all(np.isfinite(z)):
             keep = np.isfinite(z)
-            pix, z = pix[keep], z[keep]
+            pix, z, everything = pix[keep], z[keep], False
         dx, dy = _ray_xy(intrinsics)
-        dx, dy = dx[pix], dy[pix]
+        if not everything:
+            dx, dy = dx[pix], dy[pix]
         r = np.asarray(pose, np.float64)
         inside = np.ones(len(pix), bool)
         q = []
+        c = np.empty(len(pix), np.float32)
         for a in range(3):
             s = 1.0 / self.res[a]
-            c = np.float32(r[a, 0] * s) * dx
+            np.multiply(dx, np.float32(r[a, 0] * s), out=c)
             c += np.float32(r[a, 1] * s) * dy
             c += np.float32(r[a, 2] * s)
             c *= z
             c += np.float32((r[a, 3] - self.origin[a]) * s)
-            inside &= (c >= 0) & (c < self.shape[a])
-            q.append(np.floor(c, out=c).astype(np.int64))
-        keys = (q[0] * self.shape[1] + q[1]) * self.shape[2] + q[2]
-        return keys, np.stack(q), pix, inside
+            np.floor(c, out=c)
+            qa = c.astype(np.int32)
+            # One unsigned comparison tests 0 <= q < shape (negatives wrap to large values).
+            inside &= qa.view(np.uint32) < np.uint32(self.shape[a])
+            q.append(qa)
+        keys = q[0].astype(np.int64)
+        keys *= self.shape[1]
+        keys += q[1]
+        keys *= self.shape[2]
+        keys += q[2]
+        return keys, tuple(q), pix, inside
 
     def _check_frame(self, depth, pose, intrinsics, probs, uncertainty, train_mask) -> None:
         if not isinstance(intrinsics, Intrinsics):
@@ -618,15 +656,21 @@ def _ray_xy(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(d[..., 0]).reshape(-1), np.ascontiguousarray(d[..., 1]).reshape(-1)
 
 
-def _normalise(log_p: np.ndarray, floor: np.float32) -> np.ndarray:
-    """log_p (K, m) -> normalised log probabilities (K, m) float32, floored at ``floor``."""
-    log_p = log_p - _logsumexp(log_p)
-    np.maximum(log_p, floor, out=log_p)
-    log_p -= _logsumexp(log_p)
-    return log_p.astype(np.float32)
+def _normalise(log_p: torch.Tensor, floor: float) -> torch.Tensor:
+    """log_p (K, m) -> normalised log probabilities (K, m), floored at ``floor``, in place."""
+    log_p -= torch.logsumexp(log_p, 0)
+    log_p.clamp_(min=floor)
+    log_p -= torch.logsumexp(log_p, 0)
+    return log_p
 
 
-def _logsumexp(x: np.ndarray) -> np.ndarray:
-    """x (K, m) -> (m,) log sum_k exp x_k (reductions over the short leading axis)."""
-    top = x.max(0)
-    return top + np.log(np.exp(x - top).sum(0))
+def _argmax_rows(x: np.ndarray) -> np.ndarray:
+    """x (K, m) -> index of the largest row per column (m,) uint8 (first on ties); K
+    passes over m values, much faster than ``argmax(axis=0)`` for a short axis."""
+    best = x[0].copy()
+    arg = np.zeros(x.shape[1], np.uint8)
+    for c in range(1, len(x)):
+        better = x[c] > best
+        arg[better] = c
+        np.maximum(best, x[c], out=best)
+    return arg

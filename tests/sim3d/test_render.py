@@ -110,3 +110,18 @@ def test_noise_is_seeded(renderer):
 def test_bad_poses_are_refused(renderer, pose, match):
     with pytest.raises(CameraError, match=match):
         renderer.render(pose, K)
+
+
+def test_pinhole_rays_follow_the_camera_model():
+    from sim3d.camera import ray_directions
+    from sim3d.render import pinhole_rays
+
+    cam = Intrinsics.from_fov(7, 5, 70.0)
+    poses = np.stack([camera_pose(3.0, -2.0, 40.0, 30.0, 15.0), camera_pose(0.0, 1.0, 5.0)])
+    rays = pinhole_rays(poses, cam)
+    assert rays.shape == (2, 35, 6) and rays.dtype == np.float32
+    d = ray_directions(cam).reshape(-1, 3)
+    for pose, r in zip(poses, rays, strict=True):
+        np.testing.assert_allclose(r[:, :3], np.broadcast_to(pose[:3, 3], (35, 3)), atol=1e-5)
+        # World directions are the rotated z = 1 camera rays, so t is the z-depth.
+        np.testing.assert_allclose(r[:, 3:], d @ pose[:3, :3].T, atol=1e-5)

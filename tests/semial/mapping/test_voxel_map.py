@@ -176,3 +176,58 @@ def test_storage_grows_past_initial_capacity():
     n = vmap.num_voxels
     assert n > 16 and vmap.hits_of(np.arange(n)).sum() == 64 * 64
     np.testing.assert_allclose(vmap.probs_of(np.arange(n)).sum(1), 1.0, rtol=1e-5)
+
+
+def test_fuse_leaves_inputs_and_torch_threads_as_they_were():
+    import torch
+
+    vmap = flat_map()
+    cam, pose, depth = nadir_frame(size=6, fov=40.0)
+    rng = np.random.default_rng(3)
+    probs = rng.dirichlet(np.ones(3), (6, 6))  # float64 probabilities are accepted
+    probs.flags.writeable = False  # and so are read-only ones
+    unc = rng.random((6, 6)).astype(np.float32)
+    before = probs.copy(), unc.copy(), depth.copy()
+    threads = torch.get_num_threads()
+    vmap.fuse(depth, pose, cam, probs, unc)
+    assert torch.get_num_threads() == threads
+    for a, b in zip(before, (probs, unc, depth), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_fusion_matches_a_pixel_by_pixel_reference():
+    """Random soft frames from several poses, many pixels per voxel, a training mask: the
+    vectorised fusion equals a plain loop over pixels in float64."""
+    cfg = VoxelMapConfig(resolution_xy=1.0, resolution_z=1.0, belief_min=1e-3)
+    vmap = cfg.build([0, 0, -2], [20, 20, 8], 3)
+    rng = np.random.default_rng(7)
+    cam = Intrinsics.from_fov(24, 24, 50.0)
+    log_p, hits, unc_sum, train = {}, {}, {}, {}
+    for x, y, h in ((10.5, 10.5, 10.0), (9.0, 11.0, 8.0), (11.2, 9.7, 12.0)):
+        pose = camera_pose(x, y, h, yaw_deg=rng.uniform(0, 360), pitch_deg=10.0)
+        depth = (h - rng.uniform(0.0, 3.0, (24, 24))).astype(np.float32)
+        probs = rng.dirichlet(np.ones(3) * 0.7, (24, 24)).astype(np.float32)
+        unc = rng.random((24, 24)).astype(np.float32)
+        mask = rng.random((24, 24)) < 0.3
+        vmap.fuse(depth, pose, cam, probs, unc, mask)
+        points, pix = backproject(depth, pose, cam)
+        frame_ll: dict[tuple, np.ndarray] = {}
+        for point, i in zip(points, pix, strict=True):
+            key = tuple(np.floor((point - [0, 0, -2]) / 1.0).astype(int))
+            ll = np.log(np.clip(probs.reshape(-1, 3)[i].astype(np.float64), 0.05, 0.95))
+            frame_ll[key] = frame_ll.get(key, 0.0) + ll
+            hits[key] = hits.get(key, 0) + 1
+            unc_sum[key] = unc_sum.get(key, 0.0) + float(unc.reshape(-1)[i])
+            train[key] = train.get(key, 0) + int(mask.reshape(-1)[i])
+        for key, ll in frame_ll.items():  # one belief update per voxel and frame
+            b = log_p.get(key, np.full(3, -np.log(3))) + ll
+            b -= np.logaddexp.reduce(b)
+            b = np.maximum(b, np.log(1e-3))
+            log_p[key] = b - np.logaddexp.reduce(b)
+    coords = vmap.voxel_coords(np.arange(vmap.num_voxels))
+    assert {tuple(c) for c in coords} == set(log_p)
+    for vid, c in enumerate(map(tuple, coords)):
+        np.testing.assert_allclose(vmap.probs_of([vid])[0], np.exp(log_p[c]), atol=1e-5)
+        assert vmap.hits_of([vid])[0] == hits[c]
+        np.testing.assert_allclose(vmap.uncertainty_of([vid])[0], unc_sum[c] / hits[c], rtol=1e-5)
+        assert vmap.train_count_of([vid])[0] == train[c]
