@@ -159,8 +159,10 @@ class CampaignConfig:
     """Seed of everything random in the run."""
     model: str = "cpu"
     """Model preset (``semial.model.MODEL_PRESETS``): network, MC dropout, training."""
-    epochs: int = 10
-    """Re-training epochs after each mission (early stopping may end sooner)."""
+    epochs: int = 7
+    """Re-training epochs after each mission (early stopping may end sooner). 7 keeps the
+    quick demo (4 missions of ``semi``, 200+ training images by the last) within 10 minutes
+    on a 2-core CPU; 10 took ~11.5."""
     min_steps_per_epoch: int = 10
     """At least this many optimizer steps per epoch, however few images there are yet (with
     a dozen images an epoch is otherwise 2 steps, and re-training changes nothing)."""
