@@ -266,7 +266,10 @@ class Surface:
         ids = vmap._top_id[col].astype(np.int64)
         ids[top < 0] = -1
         iz = q[2]
-        wall = np.flatnonzero(iz < top)
+        below_top = iz < top
+        ids[below_top] = -1  # a wall: unknown unless its voxel was observed
+        # Only walls between the column's lowest and top observed voxels can be observed.
+        wall = np.flatnonzero(below_top & (iz >= vmap._bottom_iz[col]))
         if wall.size:
             key = col[wall] * nz + np.clip(iz[wall], 0, nz - 1).astype(np.int64)
             found = vmap.index.find(key).astype(np.int64)

@@ -14,7 +14,8 @@ indexed by id (ids never change, so planners may keep them):
 
 Sparse layers put the class axis last, like probabilities (H, W, K) everywhere else.
 Per column (nx, ny) the map also keeps the top observed voxel (its z index and id): the
-2.5D surface that :mod:`semial.mapping.surface` ray casts, and ``known_columns()``.
+2.5D surface that :mod:`semial.mapping.surface` ray casts, and ``known_columns()``; and the
+lowest observed z index, so that a ray hitting a wall below it needs no hash lookup.
 
 Why not Open3D's ``core.HashMap`` or ``VoxelBlockGrid``: measured on this 2-core machine,
 HashMap ``find`` of 40k keys in a 10M-entry map took ~20 ms and ``activate`` of 40k new
@@ -177,6 +178,7 @@ class VoxelMap:
         self._train = np.empty(cap, np.float32)
         self._labels = np.empty(cap, np.uint8)
         self._top_iz = np.full(nx * ny, -1, np.int32)
+        self._bottom_iz = np.full(nx * ny, np.iinfo(np.int32).max, np.int32)
         self._top_id = np.full(nx * ny, -1, np.int32)
         self._stamp: np.ndarray | None = None
         self._surface = None
@@ -201,6 +203,7 @@ class VoxelMap:
     def nbytes(self) -> int:
         """Bytes held by the map's arrays (index, layers, columns; not the surface)."""
         n = self.index.nbytes + self._top_iz.nbytes + self._top_id.nbytes
+        n += self._bottom_iz.nbytes
         n += self._log_probs.nbytes + self._uncertainty.nbytes
         n += self._hits.nbytes + self._train.nbytes + self._labels.nbytes
         return n + (0 if self._stamp is None else self._stamp.nbytes)
@@ -338,12 +341,12 @@ class VoxelMap:
     ) -> FuseStats:
         """keys (n,) int64, q (3 x (n,) int32) voxel coordinates, p (n, K) probabilities,
         u (n,) uncertainty, tm (n,) bool or None."""
-        first, local = self._dedupe(keys, q)
-        m = len(first)
-        ids, new = self.index.insert_or_find(keys[first])
+        last, local = self._dedupe(keys, q)
+        m = len(last)
+        ids, new = self.index.insert_or_find(keys[last])
         self._grow()
-        if new:
-            fresh = ids[ids >= self.num_voxels - new]
+        if new:  # new voxels hold the last ids: initialise them as slices
+            fresh = slice(self.num_voxels - new, self.num_voxels)
             self._log_probs[fresh] = -np.log(self.num_classes)
             self._uncertainty[fresh] = 0.0
             self._hits[fresh] = 0
@@ -392,19 +395,45 @@ class VoxelMap:
     def _dedupe(
         self, keys: np.ndarray, q: tuple[np.ndarray, np.ndarray, np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """keys (n,) int64 with voxel coordinates q (3 x (n,) int32) -> (first pixel of each
-        distinct key (m,), local id per pixel (n,) int64)."""
+        """keys (n,) int64 with voxel coordinates q (3 x (n,) int32) -> (last pixel of each
+        distinct key (m,) ascending, local id per pixel (n,) int64).
+
+        A dense stamp over the frame's voxel bounding box; a box larger than the stamp (tall
+        buildings in a wide footprint) is cut into slabs along x, each deduplicated alone.
+        """
         lo = [int(a.min()) for a in q]
         ext = [int(a.max()) - b + 1 for a, b in zip(q, lo, strict=True)]
         n = len(keys)
-        if ext[0] * ext[1] * ext[2] > _STAMP_LIMIT:
+        if ext[0] * ext[1] * ext[2] <= _STAMP_LIMIT:
+            return self._dedupe_box(q, lo, ext)
+        slab = _STAMP_LIMIT // (ext[1] * ext[2])
+        if slab == 0:  # even one x slice is too large: hash the keys instead
             local_index = VoxelIndex(n)
             local, m = local_index.insert_or_find(keys)
-            local = local.astype(np.int64)
-            first = np.full(m, n, np.int64)
-            np.minimum.at(first, local, np.arange(n))
-            return first, local
-        # Position in the frame's bounding box; int32 is enough (box <= _STAMP_LIMIT).
+            last = np.full(m, -1, np.int64)
+            np.maximum.at(last, local, np.arange(n))
+            return _in_pixel_order(last, local.astype(np.int64))
+        which = (q[0] - np.int32(lo[0])) // np.int32(slab)
+        lasts, local, offset = [], np.empty(n, np.int64), 0
+        for c in range(int(which.max()) + 1):
+            sel = np.flatnonzero(which == c)
+            if not len(sel):
+                continue
+            part = tuple(a[sel] for a in q)
+            part_lo = [int(a.min()) for a in part]
+            part_ext = [int(a.max()) - b + 1 for a, b in zip(part, part_lo, strict=True)]
+            f, loc = self._dedupe_box(part, part_lo, part_ext)
+            lasts.append(sel[f])
+            local[sel] = loc + offset
+            offset += len(f)
+        return _in_pixel_order(np.concatenate(lasts), local)
+
+    def _dedupe_box(
+        self, q: tuple[np.ndarray, np.ndarray, np.ndarray], lo: list[int], ext: list[int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_dedupe` of pixels whose voxel box (corner lo, extent ext) fits the stamp."""
+        n = len(q[0])
+        # Position in the bounding box; int32 is enough (box <= _STAMP_LIMIT).
         lin = q[0] - np.int32(lo[0])
         lin *= np.int32(ext[1])
         lin += q[1]
@@ -418,13 +447,13 @@ class VoxelMap:
             self._stamp = np.full(size, -1, np.int32)
         stamp = self._stamp
         order = np.arange(n, dtype=np.int32)
-        stamp[lin] = order
-        first = np.flatnonzero(stamp[lin] == order)
-        ul = lin[first]
-        stamp[ul] = np.arange(len(first), dtype=np.int32)
+        stamp[lin] = order  # of repeated positions the last write wins
+        last = np.flatnonzero(stamp[lin] == order)
+        ul = lin[last]
+        stamp[ul] = np.arange(len(last), dtype=np.int32)
         local = stamp[lin].astype(np.int64)
         stamp[ul] = -1
-        return first, local
+        return last, local
 
     def _grow(self) -> None:
         cap = len(self.index.keys)
@@ -441,6 +470,9 @@ class VoxelMap:
         nz = self.shape[2]
         col, iz = np.divmod(self.index.keys[ids], nz)
         iz = iz.astype(np.int32)
+        low = iz < self._bottom_iz[col]
+        if np.any(low):
+            np.minimum.at(self._bottom_iz, col[low], iz[low])
         before = self._top_iz[col]
         raise_ = iz > before
         if not np.any(raise_):
@@ -558,6 +590,7 @@ class VoxelMap:
         self._hits[:n] = 0
         self._labels[:n] = 0
         self._top_iz[:] = -1
+        self._bottom_iz[:] = np.iinfo(np.int32).max
         self._top_id[:] = -1
         if self._surface is not None:
             self._surface.mark_all_dirty()
@@ -648,6 +681,15 @@ class VoxelMap:
         from semial.mapping.io import export_pngs
 
         return export_pngs(self, folder, classes)
+
+
+def _in_pixel_order(last: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Renumber local voxel ids so that their last pixels ascend, as the single stamp
+    gives them (voxel ids then do not depend on how the frame was deduplicated)."""
+    order = np.argsort(last, kind="stable")
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    return last[order], rank[local]
 
 
 def _ray_xy(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:

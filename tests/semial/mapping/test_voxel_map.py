@@ -231,3 +231,27 @@ def test_fusion_matches_a_pixel_by_pixel_reference():
         assert vmap.hits_of([vid])[0] == hits[c]
         np.testing.assert_allclose(vmap.uncertainty_of([vid])[0], unc_sum[c] / hits[c], rtol=1e-5)
         assert vmap.train_count_of([vid])[0] == train[c]
+
+
+@pytest.mark.parametrize("limit", [400, 40])  # slabs along x; hashing (a slice is > 40)
+def test_frames_larger_than_the_stamp_are_deduplicated_alike(monkeypatch, limit):
+    from semial.mapping import voxel_map
+
+    rng = np.random.default_rng(5)
+    cam = Intrinsics.from_fov(16, 16, 70.0)
+    pose = camera_pose(10.0, 10.0, 10.0, yaw_deg=20.0, pitch_deg=15.0)
+    depth = (10.0 - rng.uniform(0.0, 6.0, (16, 16))).astype(np.float32)
+    probs = rng.dirichlet(np.ones(3), (16, 16)).astype(np.float32)
+    unc = rng.random((16, 16)).astype(np.float32)
+    maps = []
+    for stamp_limit in (voxel_map._STAMP_LIMIT, limit):
+        monkeypatch.setattr(voxel_map, "_STAMP_LIMIT", stamp_limit)
+        vmap = flat_map()
+        vmap.fuse(depth, pose, cam, probs, unc)
+        vmap.fuse(depth, pose, cam, probs[::-1].copy(), unc)
+        maps.append(vmap.state())
+    a, b = maps
+    # Same voxels, in the same order (new voxels get ids in pixel order), same layers.
+    np.testing.assert_array_equal(a["keys"], b["keys"])
+    for name in ("log_probs", "uncertainty", "hits"):
+        np.testing.assert_allclose(a[name], b[name], atol=1e-6)
