@@ -319,6 +319,8 @@ class VoxelMap:
         k = self.num_classes
         everything = len(pix) == depth.size  # skip the gathers when all pixels are used
         p = probs.reshape(-1, k) if everything else probs.reshape(-1, k)[pix]
+        # (K, n) float32, each class's pixels contiguous; a copy, so the caller's is kept.
+        p = np.array(p.T, dtype=np.float32, order="C", copy=True)
         self._check_probs(p)
         u = uncertainty.reshape(-1) if everything else uncertainty.reshape(-1)[pix]
         u = u.astype(np.float32, copy=False)
@@ -339,7 +341,7 @@ class VoxelMap:
         tm: np.ndarray | None,
         outside: int,
     ) -> FuseStats:
-        """keys (n,) int64, q (3 x (n,) int32) voxel coordinates, p (n, K) probabilities,
+        """keys (n,) int64, q (3 x (n,) int32) voxel coordinates, p (K, n) probabilities,
         u (n,) uncertainty, tm (n,) bool or None."""
         last, local = self._dedupe(keys, q)
         m = len(last)
@@ -371,7 +373,7 @@ class VoxelMap:
         self, ids: np.ndarray, p: np.ndarray, local: np.ndarray, m: int
     ) -> np.ndarray:
         """New normalised log beliefs (K, m) float32 of voxels ``ids`` (m,) from the pixel
-        probabilities p (n, K) of local voxel ``local`` (n,) int64.
+        probabilities p (K, n) float32 (overwritten) of local voxel ``local`` (n,) int64.
 
         The per-pixel log and the per-voxel sums run in torch: its vectorised log is ~2.5x
         numpy's float32 log here, and ``scatter_add_`` sums one class of all pixels in one
@@ -380,12 +382,8 @@ class VoxelMap:
         them ~10x slower on this 2-core machine.
         """
         cfg = self.config
-        if p.dtype != np.float32 or not p.flags.writeable:
-            p = p.astype(np.float32)  # torch borrows only writeable float32 memory
         with one_torch_thread():
-            # (K, n): each class's pixels contiguous, for a fast scatter_add_ per class.
-            loglik = torch.empty(p.shape[::-1]).copy_(torch.from_numpy(p).t())  # never p itself
-            loglik.clamp_(cfg.prob_min, cfg.prob_max).log_()
+            loglik = torch.from_numpy(p).clamp_(cfg.prob_min, cfg.prob_max).log_()
             index = torch.from_numpy(local)
             belief = torch.from_numpy(self._log_probs[ids].T.copy())  # (K, m)
             for c in range(self.num_classes):
@@ -561,9 +559,10 @@ class VoxelMap:
             raise MapError(f"pose must be a finite (4, 4) T_world_cam, got shape {pose.shape}")
 
     def _check_probs(self, p: np.ndarray) -> None:
-        s = p[:, 0].copy()
-        for k in range(1, p.shape[1]):
-            s += p[:, k]
+        """p (K, n) class probabilities of the valid pixels."""
+        s = p[0].copy()
+        for k in range(1, len(p)):
+            s += p[k]
         bad = ~(np.abs(s - 1) <= self.config.sum_tolerance)
         if np.any(bad):
             worst = s[bad][np.argmax(np.abs(np.nan_to_num(s[bad], nan=np.inf) - 1))]
