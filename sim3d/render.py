@@ -179,15 +179,19 @@ def pinhole_rays(poses: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     """
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     k = o3d.core.Tensor(intrinsics.matrix)
-    rays = np.empty((len(poses), intrinsics.height * intrinsics.width, 6), np.float32)
-    for i, pose in enumerate(poses):
-        rays[i] = (
-            o3d.t.geometry.RaycastingScene.create_rays_pinhole(
-                k, o3d.core.Tensor(_world_to_camera(pose)), intrinsics.width, intrinsics.height
-            )
-            .numpy()
-            .reshape(-1, 6)
+    n = intrinsics.height * intrinsics.width
+
+    def one(pose: np.ndarray) -> np.ndarray:
+        rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            k, o3d.core.Tensor(_world_to_camera(pose)), intrinsics.width, intrinsics.height
         )
+        return rays.numpy().reshape(n, 6)
+
+    if len(poses) == 1:  # Open3D's own buffer, without a copy
+        return one(poses[0])[None]
+    rays = np.empty((len(poses), n, 6), np.float32)
+    for i, pose in enumerate(poses):
+        rays[i] = one(pose)
     return rays
 
 

@@ -295,7 +295,7 @@ class Surface:
             log_probs = torch.from_numpy(vmap._log_probs)
             probs = log_probs.index_select(0, torch.from_numpy(sel)).exp_().numpy()
         probs = probs.reshape(*hw, -1)
-        probs[~observed] = 0.0
+        probs *= observed[..., None]  # 0 where unobserved (one pass, no boolean scatter)
         labels = vmap._labels[sel].reshape(hw)
         labels[~observed] = 255
         uncertainty = vmap._uncertainty[sel].reshape(hw)
