@@ -24,12 +24,12 @@ entry. VoxelBlockGrid allocates dense 8^3 (or 16^3) blocks, but an aerial surfac
 about one z layer of a block, so most of each block would be empty (about 8x the memory).
 
 Fusion of one frame aggregates all pixels of one voxel in one vectorised step: pixels are
-deduplicated with a dense "stamp" array over the frame's voxel bounding box (a hash of its
-own when the box is too large); each voxel's sums of log-likelihoods come from torch (its
-vectorised log, one ``scatter_add_`` per class over contiguous rows), its pixel count,
-uncertainty sum and training-pixel count from ``np.bincount``, and only the touched voxels
-are updated. Every pixel counts (the reference counted a voxel once per frame however many
-pixels hit it).
+deduplicated with a dense "stamp" array over the frame's voxel bounding box (cut into x
+slabs when the box is larger than the stamp); each voxel's sums of log-likelihoods come
+from torch (its vectorised log, one ``scatter_add_`` per class over contiguous rows), its
+pixel count, uncertainty sum and training-pixel count from ``np.bincount``, and only the
+touched voxels are updated. Every pixel counts (the reference counted a voxel once per
+frame however many pixels hit it).
 
 Belief update (multi-class occupancy-grid style, in log space): measurement probabilities
 are clipped to [prob_min, prob_max]; log L_k += sum over the voxel's pixels of log p_k;
@@ -399,8 +399,7 @@ class VoxelMap:
         A dense stamp over the frame's voxel bounding box; a box larger than the stamp (tall
         buildings in a wide footprint) is cut into slabs along x, each deduplicated alone.
         """
-        lo = [int(a.min()) for a in q]
-        ext = [int(a.max()) - b + 1 for a, b in zip(q, lo, strict=True)]
+        lo, ext = _voxel_box(q)
         n = len(keys)
         if ext[0] * ext[1] * ext[2] <= _STAMP_LIMIT:
             return self._dedupe_box(q, lo, ext)
@@ -418,9 +417,7 @@ class VoxelMap:
             if not len(sel):
                 continue
             part = tuple(a[sel] for a in q)
-            part_lo = [int(a.min()) for a in part]
-            part_ext = [int(a.max()) - b + 1 for a, b in zip(part, part_lo, strict=True)]
-            f, loc = self._dedupe_box(part, part_lo, part_ext)
+            f, loc = self._dedupe_box(part, *_voxel_box(part))
             lasts.append(sel[f])
             local[sel] = loc + offset
             offset += len(f)
@@ -523,6 +520,7 @@ class VoxelMap:
             c *= z
             c += np.float32((r[a, 3] - self.origin[a]) * s)
             np.floor(c, out=c)
+            np.clip(c, -1, self.shape[a], out=c)  # far-off points stay outside, in int32
             qa = c.astype(np.int32)
             # One unsigned comparison tests 0 <= q < shape (negatives wrap to large values).
             inside &= qa.view(np.uint32) < np.uint32(self.shape[a])
@@ -680,6 +678,12 @@ class VoxelMap:
         from semial.mapping.io import export_pngs
 
         return export_pngs(self, folder, classes)
+
+
+def _voxel_box(q: tuple[np.ndarray, ...]) -> tuple[list[int], list[int]]:
+    """Voxel coordinates q (3 x (n,)) -> (lowest corner, extent) of their bounding box."""
+    lo = [int(a.min()) for a in q]
+    return lo, [int(a.max()) - b + 1 for a, b in zip(q, lo, strict=True)]
 
 
 def _in_pixel_order(last: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
