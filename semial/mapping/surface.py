@@ -36,6 +36,7 @@ import numpy as np
 import open3d as o3d
 import torch
 
+from semial.mapping import kernels
 from semial.mapping.threads import one_torch_thread
 from sim3d.camera import Intrinsics
 from sim3d.render import pinhole_rays
@@ -248,35 +249,20 @@ class Surface:
         """rays (n, 6), hit distances t (n,) (inf = miss) -> voxel ids (n,) int64, -1 for
         misses and hits in unknown space."""
         vmap = self.map
-        nx, ny, nz = vmap.shape
-        hit = np.isfinite(t)
-        tn = np.where(hit, t, 0) + np.float32(0.01 * vmap.res.min())
-        q = []
-        for a in range(3):
-            c = rays[:, a] - np.float32(vmap.origin[a])
-            c += tn * rays[:, 3 + a]
-            c *= np.float32(1 / vmap.res[a])
-            q.append(np.floor(c, out=c))
-        ix = np.clip(q[0], 0, nx - 1).astype(np.int64)
-        iy = np.clip(q[1], 0, ny - 1).astype(np.int64)
-        col = ix * ny + iy
-        col[~hit] = 0
-        top = vmap._top_iz[col]
-        top[~hit] = -1
-        ids = vmap._top_id[col].astype(np.int64)
-        ids[top < 0] = -1
-        iz = q[2]
-        below_top = iz < top
-        ids[below_top] = -1  # a wall: unknown unless its voxel was observed
-        # Only walls between the column's lowest and top observed voxels can be observed.
-        wall = np.flatnonzero(below_top & (iz >= vmap._bottom_iz[col]))
-        if wall.size:
-            key = col[wall] * nz + np.clip(iz[wall], 0, nz - 1).astype(np.int64)
-            found = vmap.index.find(key).astype(np.int64)
-            ok = found >= 0
-            ok[ok] = vmap._hits[found[ok]] > 0
-            ids[wall] = np.where(ok, found, -1)
-        return ids
+        index = vmap.index
+        return kernels.hits_to_ids(
+            np.ascontiguousarray(rays, np.float32),
+            np.ascontiguousarray(t, np.float32),
+            vmap.origin.astype(np.float32),
+            (1.0 / vmap.res).astype(np.float32),
+            np.float32(0.01 * vmap.res.min()),
+            np.asarray(vmap.shape, np.int64),
+            vmap._columns,
+            index.table,
+            index.bits,
+            index.keys,
+            vmap._hits,
+        )
 
     def visible(self, poses: np.ndarray, intrinsics: Intrinsics) -> Visibility:
         """Voxels seen from P poses (P, 4, 4) at the rays of ``intrinsics``, one cast."""

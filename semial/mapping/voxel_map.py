@@ -2,7 +2,7 @@
 
 Storage. Voxels are allocated only where depth pixels land, so memory follows the observed
 surface, not the volume. A voxel's integer coordinates (ix, iy, iz) in the grid of
-(nx, ny, nz) voxels become one int64 key ``(ix * ny + iy) * nz + iz``; a numpy
+(nx, ny, nz) voxels become one int64 key ``(ix * ny + iy) * nz + iz``; an
 open-addressing hash (:class:`~semial.mapping.index.VoxelIndex`) maps keys to dense int32
 voxel ids 0..n-1 in order of first observation, and every layer is a plain numpy array
 indexed by id (ids never change, so planners may keep them):
@@ -19,22 +19,26 @@ lowest observed z index, so that a ray hitting a wall below it needs no hash loo
 
 Why not Open3D's ``core.HashMap`` or ``VoxelBlockGrid``: measured on this 2-core machine,
 HashMap ``find`` of 40k keys in a 10M-entry map took ~20 ms and ``activate`` of 40k new
-keys ~48 ms, at ~125 B per entry; the numpy index does the same in ~4 ms at 12-20 B per
-entry. VoxelBlockGrid allocates dense 8^3 (or 16^3) blocks, but an aerial surface fills
-about one z layer of a block, so most of each block would be empty (about 8x the memory).
+keys ~48 ms, at ~125 B per entry; our index (compiled probing, numba) inserts 48k keys into
+a 1.4M-voxel map in ~1.4 ms at 12-20 B per entry. VoxelBlockGrid allocates dense 8^3 (or
+16^3) blocks, but an aerial surface fills about one z layer of a block, so most of each
+block would be empty (about 8x the memory).
 
-Fusion of one frame aggregates all pixels of one voxel in one vectorised step: pixels are
-deduplicated with a dense "stamp" array over the frame's voxel bounding box (cut into x
-slabs when the box is larger than the stamp); each voxel's sums of log-likelihoods come
-from torch (its vectorised log, one ``scatter_add_`` per class over contiguous rows), its
-pixel count, uncertainty sum and training-pixel count from ``np.bincount``, and only the
-touched voxels are updated. Every pixel counts (the reference counted a voxel once per
-frame however many pixels hit it).
+Fusion of one frame aggregates all pixels of one voxel before it touches the map, in two
+compiled passes (:mod:`semial.mapping.kernels`): the first back-projects the valid pixels,
+finds each one's voxel in a small per-frame hash (neighbouring pixels mostly share one)
+and multiplies up per voxel the clipped class probabilities, pixel count, uncertainty and
+training pixels, and checks the inputs; only then does the second insert the frame's
+voxels into the map's index and update their layers, so a frame that fails a check
+changes nothing. The belief update itself runs vectorised in torch. Every pixel counts
+(the reference counted a voxel once per frame however many pixels hit it).
 
-Belief update (multi-class occupancy-grid style, in log space): measurement probabilities
-are clipped to [prob_min, prob_max]; log L_k += sum over the voxel's pixels of log p_k;
-log L is normalised (log-sum-exp over k, so the probabilities sum to 1), floored at
-log(belief_min) so the map can still change its mind, and normalised again.
+Belief update (multi-class occupancy-grid style; the belief is stored in log space):
+measurement probabilities are clipped to [prob_min, prob_max]; log L_k += sum over the
+voxel's pixels of log p_k; log L is normalised (so the probabilities sum to 1), floored at
+log(belief_min) so the map can still change its mind, and normalised again. It is computed
+as prior times the product of the pixels' probabilities, which is the same rule with one
+exp and one log per voxel and class instead of a log per pixel and class.
 """
 
 from __future__ import annotations
@@ -46,14 +50,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from semial.mapping import kernels
 from semial.mapping.index import VoxelIndex
 from semial.mapping.threads import one_torch_thread
 from sim3d.camera import Intrinsics, ray_directions
 
 __all__ = ["FuseStats", "MapError", "VoxelMap", "VoxelMapConfig", "backproject"]
 
-_STAMP_LIMIT = 1 << 23
-"""Largest frame bounding box (voxels) deduplicated with a dense stamp array (32 MiB)."""
+_NO_MASK = np.zeros(0, bool)
+"""Stands for "no training mask" in the fusion kernel (one compiled signature)."""
 
 
 class MapError(ValueError):
@@ -110,7 +115,7 @@ class VoxelMapConfig:
     prob_max: float = 0.95
     """... and to at most this, bounding the evidence of one pixel."""
     belief_min: float = 1e-3
-    """Floor of a voxel's class probability, so that the belief can still change."""
+    """Floor of a voxel's class probability, so that the belief can still change; >= 1e-12."""
     sum_tolerance: float = 1e-3
     """Largest accepted |sum_k p_k - 1| of a valid pixel's class probabilities."""
     prior_ground_z: float = 0.0
@@ -130,8 +135,11 @@ class VoxelMapConfig:
             raise MapError(
                 f"need 0 < prob_min < prob_max <= 1, got {self.prob_min}, {self.prob_max}"
             )
-        if not 0 < self.belief_min < 1:
-            raise MapError(f"belief_min must lie in (0, 1), got {self.belief_min}")
+        if not 1e-12 <= self.belief_min < 1:
+            raise MapError(
+                f"belief_min must lie in [1e-12, 1), got {self.belief_min} (the fusion's float32 "
+                "likelihoods resolve class probabilities down to about 1e-24 = 1e-12 squared)"
+            )
         if self.tile_columns < 4:
             raise MapError(f"tile_columns must be at least 4, got {self.tile_columns}")
 
@@ -177,10 +185,13 @@ class VoxelMap:
         self._hits = np.empty(cap, np.uint32)
         self._train = np.empty(cap, np.float32)
         self._labels = np.empty(cap, np.uint8)
-        self._top_iz = np.full(nx * ny, -1, np.int32)
-        self._bottom_iz = np.full(nx * ny, np.iinfo(np.int32).max, np.int32)
-        self._top_id = np.full(nx * ny, -1, np.int32)
-        self._stamp: np.ndarray | None = None
+        self._columns = np.empty((nx * ny, 3), np.int32)  # fields: kernels.TOP, ...
+        self._top_iz = self._columns[:, kernels.TOP]
+        self._bottom_iz = self._columns[:, kernels.BOTTOM]
+        self._top_id = self._columns[:, kernels.TOP_ID]
+        self._clear_columns()
+        self._table: np.ndarray | None = None  # fusion scratch, see _scratch_table
+        self._slots: np.ndarray | None = None
         self._surface = None
 
     # --- geometry -------------------------------------------------------------------------
@@ -202,11 +213,10 @@ class VoxelMap:
     @property
     def nbytes(self) -> int:
         """Bytes held by the map's arrays (index, layers, columns; not the surface)."""
-        n = self.index.nbytes + self._top_iz.nbytes + self._top_id.nbytes
-        n += self._bottom_iz.nbytes
+        n = self.index.nbytes + self._columns.nbytes
         n += self._log_probs.nbytes + self._uncertainty.nbytes
         n += self._hits.nbytes + self._train.nbytes + self._labels.nbytes
-        return n + (0 if self._stamp is None else self._stamp.nbytes)
+        return n + sum(0 if a is None else a.nbytes for a in (self._table, self._slots))
 
     def voxel_coords(self, ids: np.ndarray) -> np.ndarray:
         """ids (n,) -> integer voxel coordinates (n, 3) int64 (ix, iy, iz)."""
@@ -301,154 +311,110 @@ class VoxelMap:
         lie outside raises MapError.
         """
         self._check_frame(depth, pose, intrinsics, probs, uncertainty, train_mask)
-        keys, q, pix, inside = self._frame_keys(depth, pose, intrinsics)
-        outside = int(len(pix) - np.count_nonzero(inside))
-        if len(pix) and outside == len(pix):
+        k = self.num_classes
+        n = depth.size
+        table = self._scratch_table(n)
+        ray_x, ray_y = _ray_xy(intrinsics)
+        cfg = self.config
+        keys, like, count, sum_u, trained, stats = kernels.frame_voxels(
+            np.ascontiguousarray(depth, np.float32).reshape(-1),
+            intrinsics.width,
+            ray_x,
+            ray_y,
+            self._affine(pose),
+            np.asarray(self.shape, np.int64),
+            np.ascontiguousarray(probs, np.float32).reshape(n, k),
+            np.ascontiguousarray(uncertainty, np.float32).reshape(-1),
+            _NO_MASK if train_mask is None else np.ascontiguousarray(train_mask).reshape(-1),
+            np.array([cfg.prob_min, cfg.prob_max, cfg.sum_tolerance], np.float64),
+            table,
+            self._scratch_slots(n),
+        )
+        valid, outside = int(stats[0]), int(stats[1])
+        if valid and outside == valid:
             points, _ = backproject(depth, pose, intrinsics)
             lo, hi = self.bounds
             raise MapError(
-                f"all {len(pix)} valid pixels of the frame fall outside the map bounds "
+                f"all {valid} valid pixels of the frame fall outside the map bounds "
                 f"{lo.round(2).tolist()} .. {hi.round(2).tolist()} m (points span "
                 f"{points.min(0).round(2).tolist()} .. {points.max(0).round(2).tolist()}); "
                 "check the pose and depth units or build a larger map"
             )
-        if outside:
-            pix, keys, q = pix[inside], keys[inside], tuple(a[inside] for a in q)
-        if not len(pix):
-            return FuseStats(0, outside, 0, 0)
-        k = self.num_classes
-        everything = len(pix) == depth.size  # skip the gathers when all pixels are used
-        p = probs.reshape(-1, k) if everything else probs.reshape(-1, k)[pix]
-        # (K, n) float32, each class's pixels contiguous; a copy, so the caller's is kept.
-        p = np.array(p.T, dtype=np.float32, order="C", copy=True)
-        self._check_probs(p)
-        u = uncertainty.reshape(-1) if everything else uncertainty.reshape(-1)[pix]
-        u = u.astype(np.float32, copy=False)
-        if not np.all(np.isfinite(u)):
+        if stats[2]:
             raise MapError(
-                f"uncertainty has {np.count_nonzero(~np.isfinite(u))} non-finite values on "
-                "valid depth pixels; set their depth to NaN to skip them"
+                f"{int(stats[2])} valid pixels have class probabilities that do not sum "
+                f"to 1 within {cfg.sum_tolerance} (e.g. {stats[3]}); pass softmax outputs, "
+                "or set the depth of pixels without a prediction to NaN"
             )
-        tm = None if train_mask is None else train_mask.reshape(-1)[pix]
-        return self._fuse_pixels(keys, q, p, u, tm, outside)
-
-    def _fuse_pixels(
-        self,
-        keys: np.ndarray,
-        q: np.ndarray,
-        p: np.ndarray,
-        u: np.ndarray,
-        tm: np.ndarray | None,
-        outside: int,
-    ) -> FuseStats:
-        """keys (n,) int64, q (3 x (n,) int32) voxel coordinates, p (K, n) probabilities,
-        u (n,) uncertainty, tm (n,) bool or None."""
-        last, local = self._dedupe(keys, q)
-        m = len(last)
-        ids, new = self.index.insert_or_find(keys[last])
+        if stats[4] < 0:
+            raise MapError(f"class probabilities must be >= 0, got a minimum of {stats[4]}")
+        if stats[5]:
+            raise MapError(
+                f"uncertainty has {int(stats[5])} non-finite values on valid depth pixels; "
+                "set their depth to NaN to skip them"
+            )
+        m = len(keys)
+        if not m:
+            return FuseStats(0, outside, 0, 0)
+        self.index.reserve(m)
         self._grow()
-        if new:  # new voxels hold the last ids: initialise them as slices
-            fresh = slice(self.num_voxels - new, self.num_voxels)
-            self._log_probs[fresh] = -np.log(self.num_classes)
-            self._uncertainty[fresh] = 0.0
-            self._hits[fresh] = 0
-            self._train[fresh] = 0.0
-            self._labels[fresh] = 0
-        belief = self._belief_update(ids, p, local, m)
-        self._labels[ids] = _argmax_rows(belief)
-        self._log_probs[ids] = belief.T
-        count = np.bincount(local, minlength=m)
-        sum_u = np.bincount(local, weights=u, minlength=m)
-        old = self._hits[ids].astype(np.int64)
-        total = old + count
-        mean = self._uncertainty[ids].astype(np.float64)
-        self._uncertainty[ids] = mean + (sum_u - count * mean) / total
-        self._hits[ids] = total
-        if tm is not None and np.any(tm):
-            self._train[ids] += np.bincount(local[tm], minlength=m).astype(np.float32)
+        index = self.index
+        start = index.size
+        index.size, ids, prior = kernels.update_voxels(
+            index.table,
+            index.bits,
+            index.keys,
+            index.size,
+            keys,
+            count,
+            sum_u,
+            trained,
+            self._log_probs,
+            self._uncertainty,
+            self._hits,
+            self._train,
+        )
+        kernels.store_beliefs(ids, self._belief_update(prior, like), self._log_probs, self._labels)
         self._update_columns(ids)
-        return FuseStats(len(keys), outside, m, int(new))
+        return FuseStats(valid - outside, outside, m, index.size - start)
 
-    def _belief_update(
-        self, ids: np.ndarray, p: np.ndarray, local: np.ndarray, m: int
-    ) -> np.ndarray:
-        """New normalised log beliefs (K, m) float32 of voxels ``ids`` (m,) from the pixel
-        probabilities p (K, n) float32 (overwritten) of local voxel ``local`` (n,) int64.
+    def _belief_update(self, prior: np.ndarray, like: np.ndarray) -> np.ndarray:
+        """Prior log beliefs (K, m) float32 and the frame's likelihoods (K, m) float32 (any
+        positive scale per voxel) -> new normalised, floored log beliefs (K, m) float32.
 
-        The per-pixel log and the per-voxel sums run in torch: its vectorised log is ~2.5x
-        numpy's float32 log here, and ``scatter_add_`` sums one class of all pixels in one
-        pass (the layers stay numpy; torch only borrows their memory). One torch thread:
-        these ops are a few ms, and torch's thread pool waiting on a busy second core made
-        them ~10x slower on this 2-core machine.
+        In probability space (prior times likelihood, normalised, floored at belief_min,
+        normalised again; one exp and one log per class), vectorised in torch on one thread:
+        its exp and log run ~1.5 ns per value here, a compiled scalar loop ~10 ns.
         """
-        cfg = self.config
         with one_torch_thread():
-            loglik = torch.from_numpy(p).clamp_(cfg.prob_min, cfg.prob_max).log_()
-            index = torch.from_numpy(local)
-            belief = torch.from_numpy(self._log_probs[ids].T.copy())  # (K, m)
-            for c in range(self.num_classes):
-                belief[c].scatter_add_(0, index, loglik[c])
-            return _normalise(belief, float(np.log(cfg.belief_min))).numpy()
+            p = torch.from_numpy(prior).exp_()
+            p *= torch.from_numpy(like)
+            p /= p.sum(0)
+            p.clamp_(min=self.config.belief_min)
+            p /= p.sum(0)
+            return p.log_().numpy()
 
-    def _dedupe(
-        self, keys: np.ndarray, q: tuple[np.ndarray, np.ndarray, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """keys (n,) int64 with voxel coordinates q (3 x (n,) int32) -> (last pixel of each
-        distinct key (m,) ascending, local id per pixel (n,) int64).
+    def _affine(self, pose: np.ndarray) -> np.ndarray:
+        """pose (4, 4) T_world_cam -> (3, 4) float32 map from (ray x, ray y, 1) * depth to
+        voxel units: row a gives (r_a0 s, r_a1 s, r_a2 s, (t_a - origin_a) s), s = 1 / res_a."""
+        r = np.asarray(pose, np.float64)
+        s = (1.0 / self.res)[:, None]
+        return np.hstack([r[:3, :3] * s, (r[:3, 3] - self.origin)[:, None] * s]).astype(
+            np.float32
+        )
 
-        A dense stamp over the frame's voxel bounding box; a box larger than the stamp (tall
-        buildings in a wide footprint) is cut into slabs along x, each deduplicated alone.
-        """
-        lo, ext = _voxel_box(q)
-        n = len(keys)
-        if ext[0] * ext[1] * ext[2] <= _STAMP_LIMIT:
-            return self._dedupe_box(q, lo, ext)
-        slab = _STAMP_LIMIT // (ext[1] * ext[2])
-        if slab == 0:  # even one x slice is too large: hash the keys instead
-            local_index = VoxelIndex(n)
-            local, m = local_index.insert_or_find(keys)
-            last = np.full(m, -1, np.int64)
-            np.maximum.at(last, local, np.arange(n))
-            return _in_pixel_order(last, local.astype(np.int64))
-        which = (q[0] - np.int32(lo[0])) // np.int32(slab)
-        lasts, local, offset = [], np.empty(n, np.int64), 0
-        for c in range(int(which.max()) + 1):
-            sel = np.flatnonzero(which == c)
-            if not len(sel):
-                continue
-            part = tuple(a[sel] for a in q)
-            f, loc = self._dedupe_box(part, *_voxel_box(part))
-            lasts.append(sel[f])
-            local[sel] = loc + offset
-            offset += len(f)
-        return _in_pixel_order(np.concatenate(lasts), local)
+    def _scratch_table(self, pixels: int) -> np.ndarray:
+        """An empty (all -1) int32 hash table of at least 2 * ``pixels`` slots, kept between
+        frames (the fusion kernel leaves it empty again)."""
+        size = 1 << max(int(np.ceil(np.log2(2 * max(pixels, 1)))), 4)
+        if self._table is None or len(self._table) < size:
+            self._table = np.full(size, -1, np.int32)
+        return self._table
 
-    def _dedupe_box(
-        self, q: tuple[np.ndarray, np.ndarray, np.ndarray], lo: list[int], ext: list[int]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_dedupe` of pixels whose voxel box (corner lo, extent ext) fits the stamp."""
-        n = len(q[0])
-        # Position in the bounding box; int32 is enough (box <= _STAMP_LIMIT).
-        lin = q[0] - np.int32(lo[0])
-        lin *= np.int32(ext[1])
-        lin += q[1]
-        lin -= np.int32(lo[1])
-        lin *= np.int32(ext[2])
-        lin += q[2]
-        lin -= np.int32(lo[2])
-        size = ext[0] * ext[1] * ext[2]
-        if self._stamp is None or len(self._stamp) < size:
-            size = min(1 << int(np.ceil(np.log2(max(size, 1 << 16)))), _STAMP_LIMIT)
-            self._stamp = np.full(size, -1, np.int32)
-        stamp = self._stamp
-        order = np.arange(n, dtype=np.int32)
-        stamp[lin] = order  # of repeated positions the last write wins
-        last = np.flatnonzero(stamp[lin] == order)
-        ul = lin[last]
-        stamp[ul] = np.arange(len(last), dtype=np.int32)
-        local = stamp[lin].astype(np.int64)
-        stamp[ul] = -1
-        return last, local
+    def _scratch_slots(self, pixels: int) -> np.ndarray:
+        if self._slots is None or len(self._slots) < pixels:
+            self._slots = np.empty(pixels, np.int64)
+        return self._slots
 
     def _grow(self) -> None:
         cap = len(self.index.keys)
@@ -462,22 +428,17 @@ class VoxelMap:
             setattr(self, name, new)
 
     def _update_columns(self, ids: np.ndarray) -> None:
-        nz = self.shape[2]
-        col, iz = np.divmod(self.index.keys[ids], nz)
-        iz = iz.astype(np.int32)
-        low = iz < self._bottom_iz[col]
-        if np.any(low):
-            np.minimum.at(self._bottom_iz, col[low], iz[low])
-        before = self._top_iz[col]
-        raise_ = iz > before
-        if not np.any(raise_):
-            return
-        col, iz, ids = col[raise_], iz[raise_], ids[raise_]
-        np.maximum.at(self._top_iz, col, iz)
-        top = self._top_iz[col] == iz
-        self._top_id[col[top]] = ids[top]
-        if self._surface is not None:
-            self._surface.mark_dirty(col[top])
+        """Columns' lowest and top voxels after observing ``ids`` (n,)."""
+        raised = kernels.raise_columns(
+            self.index.keys, np.ascontiguousarray(ids, np.int64), self.shape[2], self._columns
+        )
+        if self._surface is not None and len(raised):
+            self._surface.mark_dirty(raised)
+
+    def _clear_columns(self) -> None:
+        self._top_iz[:] = -1
+        self._bottom_iz[:] = np.iinfo(np.int32).max
+        self._top_id[:] = -1
 
     def _keys(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """points (n, 3) metres -> (keys (n,) int64, inside (n,) bool)."""
@@ -486,51 +447,6 @@ class VoxelMap:
         inside = np.all((q >= 0) & (q < shape), axis=1)
         keys = (q[:, 0] * shape[1] + q[:, 1]) * shape[2] + q[:, 2]
         return keys, inside
-
-    def _frame_keys(
-        self, depth: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
-    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
-        """Valid pixels of a frame -> (keys (n,) int64, voxel coordinates (3 x (n,) int32),
-        pixel indices (n,), inside (n,) bool).
-
-        The same geometry as :func:`backproject`, folded per axis into one affine map from
-        (ray x, ray y, 1) * depth to voxel units, on contiguous 1-D arrays.
-        """
-        flat = depth.reshape(-1)
-        with np.errstate(invalid="ignore"):
-            pix = np.flatnonzero(flat > 0)
-        everything = len(pix) == len(flat)
-        z = flat if everything else flat[pix]
-        z = z.astype(np.float32, copy=False)
-        if not np.all(np.isfinite(z)):
-            keep = np.isfinite(z)
-            pix, z, everything = pix[keep], z[keep], False
-        dx, dy = _ray_xy(intrinsics)
-        if not everything:
-            dx, dy = dx[pix], dy[pix]
-        r = np.asarray(pose, np.float64)
-        inside = np.ones(len(pix), bool)
-        q = []
-        c = np.empty(len(pix), np.float32)
-        for a in range(3):
-            s = 1.0 / self.res[a]
-            np.multiply(dx, np.float32(r[a, 0] * s), out=c)
-            c += np.float32(r[a, 1] * s) * dy
-            c += np.float32(r[a, 2] * s)
-            c *= z
-            c += np.float32((r[a, 3] - self.origin[a]) * s)
-            np.floor(c, out=c)
-            np.clip(c, -1, self.shape[a], out=c)  # far-off points stay outside, in int32
-            qa = c.astype(np.int32)
-            # One unsigned comparison tests 0 <= q < shape (negatives wrap to large values).
-            inside &= qa.view(np.uint32) < np.uint32(self.shape[a])
-            q.append(qa)
-        keys = q[0].astype(np.int64)
-        keys *= self.shape[1]
-        keys += q[1]
-        keys *= self.shape[2]
-        keys += q[2]
-        return keys, tuple(q), pix, inside
 
     def _check_frame(self, depth, pose, intrinsics, probs, uncertainty, train_mask) -> None:
         if not isinstance(intrinsics, Intrinsics):
@@ -556,22 +472,6 @@ class VoxelMap:
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
             raise MapError(f"pose must be a finite (4, 4) T_world_cam, got shape {pose.shape}")
 
-    def _check_probs(self, p: np.ndarray) -> None:
-        """p (K, n) class probabilities of the valid pixels."""
-        s = p[0].copy()
-        for k in range(1, len(p)):
-            s += p[k]
-        bad = ~(np.abs(s - 1) <= self.config.sum_tolerance)
-        if np.any(bad):
-            worst = s[bad][np.argmax(np.abs(np.nan_to_num(s[bad], nan=np.inf) - 1))]
-            raise MapError(
-                f"{np.count_nonzero(bad)} valid pixels have class probabilities that do not sum "
-                f"to 1 within {self.config.sum_tolerance} (e.g. {worst}); pass softmax outputs, "
-                "or set the depth of pixels without a prediction to NaN"
-            )
-        if p.min() < 0:
-            raise MapError(f"class probabilities must be >= 0, got a minimum of {p.min()}")
-
     # --- re-computation -------------------------------------------------------------------
     def recompute(
         self,
@@ -586,9 +486,7 @@ class VoxelMap:
         self._uncertainty[:n] = 0.0
         self._hits[:n] = 0
         self._labels[:n] = 0
-        self._top_iz[:] = -1
-        self._bottom_iz[:] = np.iinfo(np.int32).max
-        self._top_id[:] = -1
+        self._clear_columns()
         if self._surface is not None:
             self._surface.mark_all_dirty()
         count = 0
@@ -680,42 +578,7 @@ class VoxelMap:
         return export_pngs(self, folder, classes)
 
 
-def _voxel_box(q: tuple[np.ndarray, ...]) -> tuple[list[int], list[int]]:
-    """Voxel coordinates q (3 x (n,)) -> (lowest corner, extent) of their bounding box."""
-    lo = [int(a.min()) for a in q]
-    return lo, [int(a.max()) - b + 1 for a, b in zip(q, lo, strict=True)]
-
-
-def _in_pixel_order(last: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Renumber local voxel ids so that their last pixels ascend, as the single stamp
-    gives them (voxel ids then do not depend on how the frame was deduplicated)."""
-    order = np.argsort(last, kind="stable")
-    rank = np.empty(len(order), np.int64)
-    rank[order] = np.arange(len(order))
-    return last[order], rank[local]
-
-
 def _ray_xy(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Contiguous x and y components (H*W,) float32 of the camera's z = 1 rays."""
     d = ray_directions(intrinsics)
     return np.ascontiguousarray(d[..., 0]).reshape(-1), np.ascontiguousarray(d[..., 1]).reshape(-1)
-
-
-def _normalise(log_p: torch.Tensor, floor: float) -> torch.Tensor:
-    """log_p (K, m) -> normalised log probabilities (K, m), floored at ``floor``, in place."""
-    log_p -= torch.logsumexp(log_p, 0)
-    log_p.clamp_(min=floor)
-    log_p -= torch.logsumexp(log_p, 0)
-    return log_p
-
-
-def _argmax_rows(x: np.ndarray) -> np.ndarray:
-    """x (K, m) -> index of the largest row per column (m,) uint8 (first on ties); K
-    passes over m values, much faster than ``argmax(axis=0)`` for a short axis."""
-    best = x[0].copy()
-    arg = np.zeros(x.shape[1], np.uint8)
-    for c in range(1, len(x)):
-        better = x[c] > best
-        arg[better] = c
-        np.maximum(best, x[c], out=best)
-    return arg

@@ -29,18 +29,19 @@ def test_backproject_plane_gives_exact_height():
 
 
 def test_probabilities_sum_to_one_and_many_pixels_in_one_voxel_count():
-    vmap = flat_map(belief_min=1e-30)
+    vmap = flat_map(belief_min=1e-12)
     cam, pose, depth = nadir_frame(size=8, fov=4.0)  # footprint < 1 m: one voxel
     probs = np.zeros((8, 8, 3), np.float32)
-    probs[..., 0], probs[..., 1], probs[..., 2] = 0.2, 0.5, 0.3
+    probs[..., 0], probs[..., 1], probs[..., 2] = 0.30, 0.36, 0.34
     stats = vmap.fuse(depth, pose, cam, probs, np.full((8, 8), 0.1, np.float32))
     assert stats.pixels == 64 and stats.voxels == 1 and stats.new_voxels == 1
     assert vmap.num_voxels == 1
     assert vmap.hits_of([0])[0] == 64
     p = vmap.probs_of([0])
     np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-5)
-    # 64 pixels of log-likelihoods add up: class 1 dominates, then class 2.
-    assert np.argmax(p[0]) == 1 and p[0, 2] > p[0, 0]
+    # 64 pixels of evidence add up: the belief is proportional to p_k ** 64.
+    expect = np.array([0.30, 0.36, 0.34]) ** 64
+    np.testing.assert_allclose(p[0], expect / expect.sum(), rtol=1e-4)
 
 
 def test_belief_update_by_hand():
@@ -233,25 +234,45 @@ def test_fusion_matches_a_pixel_by_pixel_reference():
         assert vmap.train_count_of([vid])[0] == train[c]
 
 
-@pytest.mark.parametrize("limit", [400, 40])  # slabs along x; hashing (a slice is > 40)
-def test_frames_larger_than_the_stamp_are_deduplicated_alike(monkeypatch, limit):
-    from semial.mapping import voxel_map
+def test_a_thousand_pixels_in_one_voxel_keep_an_exact_belief():
+    """Products of 1024 probabilities underflow any float; the fusion rescales them."""
+    vmap = flat_map(belief_min=1e-12)
+    cam, pose, depth = nadir_frame(size=32, fov=4.0)  # one voxel
+    probs = np.empty((32, 32, 3), np.float32)
+    probs[:] = 0.40, 0.35, 0.25
+    probs[:, ::2] = 0.35, 0.40, 0.25  # 512 + 512 pixels, then 16 more favour class 0
+    probs[0, 1:32:2] = 0.36, 0.39, 0.25
+    probs[1, 1:32:2] = 0.44, 0.31, 0.25
+    vmap.fuse(depth, pose, cam, probs, np.zeros((32, 32), np.float32))
+    log_l = np.log(probs.reshape(-1, 3).astype(np.float64)).sum(0) - np.log(3)
+    b = np.maximum(np.exp(log_l - np.logaddexp.reduce(log_l)), 1e-12)
+    np.testing.assert_allclose(vmap.probs_of([0])[0], b / b.sum(), rtol=1e-4, atol=1e-12)
+    assert vmap.hits_of([0])[0] == 1024
 
-    rng = np.random.default_rng(5)
-    cam = Intrinsics.from_fov(16, 16, 70.0)
-    pose = camera_pose(10.0, 10.0, 10.0, yaw_deg=20.0, pitch_deg=15.0)
-    depth = (10.0 - rng.uniform(0.0, 6.0, (16, 16))).astype(np.float32)
-    probs = rng.dirichlet(np.ones(3), (16, 16)).astype(np.float32)
-    unc = rng.random((16, 16)).astype(np.float32)
-    maps = []
-    for stamp_limit in (voxel_map._STAMP_LIMIT, limit):
-        monkeypatch.setattr(voxel_map, "_STAMP_LIMIT", stamp_limit)
-        vmap = flat_map()
-        vmap.fuse(depth, pose, cam, probs, unc)
-        vmap.fuse(depth, pose, cam, probs[::-1].copy(), unc)
-        maps.append(vmap.state())
-    a, b = maps
-    # Same voxels, in the same order (new voxels get ids in pixel order), same layers.
-    np.testing.assert_array_equal(a["keys"], b["keys"])
-    for name in ("log_probs", "uncertainty", "hits"):
-        np.testing.assert_allclose(a[name], b[name], atol=1e-6)
+
+def test_a_frame_that_fails_a_check_changes_nothing():
+    vmap = flat_map()
+    cam, pose, depth = nadir_frame(size=8, fov=60.0)
+    rng = np.random.default_rng(2)
+    probs = rng.dirichlet(np.ones(3), (8, 8)).astype(np.float32)
+    vmap.fuse(depth, pose, cam, probs, np.zeros((8, 8), np.float32))
+    before = vmap.state()
+    bad = probs.copy()
+    bad[7, 7] = 0.9  # the last pixel, after every other one was aggregated
+    with pytest.raises(MapError, match="1 valid pixels have class probabilities"):
+        vmap.fuse(depth - 1.0, pose, cam, bad, np.zeros((8, 8), np.float32))
+    after = vmap.state()
+    for name, array in before.items():
+        np.testing.assert_array_equal(after[name], array)
+    np.testing.assert_array_equal(vmap.top_ids(), flat_map_tops(vmap))
+
+
+def flat_map_tops(vmap):
+    """Top voxel ids recomputed from the stored keys (the columns were not touched)."""
+    coords = vmap.voxel_coords(np.arange(vmap.num_voxels))
+    tops = np.full(vmap.shape[:2], -1, np.int32)
+    best = np.full(vmap.shape[:2], -1)
+    for vid, (ix, iy, iz) in enumerate(coords):
+        if iz > best[ix, iy]:
+            best[ix, iy], tops[ix, iy] = iz, vid
+    return tops
