@@ -25,7 +25,8 @@ the solid below the surface. At or above the column's top voxel it is that voxel
 wall it is the voxel at the hit point if that voxel is observed (oblique views see walls),
 otherwise unknown. A ray hitting an unobserved column or an unobserved wall voxel ends in
 unknown space (planners give it the exploration bonus ``c_u``); a ray leaving the map's
-bounds misses (id -1, not unknown).
+bounds misses (id -1, not unknown). One compiled pass over the rays does this
+(:func:`semial.mapping.kernels.hits_to_ids`).
 """
 
 from __future__ import annotations
