@@ -140,3 +140,39 @@ def test_surface_is_rebuilt_only_after_changes(renderer, camera):
 def test_bad_poses_are_rejected(full_map, camera):
     with pytest.raises(ValueError, match=r"\(P, 4, 4\)"):
         full_map.visible(np.eye(3)[None], camera)
+
+
+def test_ray_hits_become_top_voxels_wall_voxels_or_unknown():
+    """A hand-made map, 4 x 1 columns of 1 m voxels: ground (z 0..1) in columns 0 and 1, a
+    5 m block in column 2 whose western wall is observed at z 2..3 only, column 3 never
+    observed (prior ground at z = 0)."""
+    from semial.mapping import VoxelMap
+
+    nz = 6
+    coords = {"ground 0": (0, 0), "ground 1": (1, 0), "roof": (2, 4), "wall": (2, 2)}
+    keys = np.array([ix * nz + iz for ix, iz in coords.values()], np.int64)
+    state = {
+        "keys": keys,
+        "log_probs": np.full((4, 2), np.log(0.5), np.float32),
+        "uncertainty": np.zeros(4, np.float32),
+        "hits": np.ones(4, np.uint32),
+        "train_counts": np.zeros(4, np.float32),
+    }
+    cfg = VoxelMapConfig(resolution_xy=1.0, resolution_z=1.0, tile_columns=4)
+    vmap = VoxelMap.from_state(cfg, [0, 0, 0], [4, 1, nz], 2, state)
+    ids = dict(zip(coords, range(4), strict=True))
+    down, east, up = (0, 0, -1), (1, 0, 0), (0, 0, 1)
+    cases = [  # (ray origin, direction, expected voxel id; -1 = unknown or a miss)
+        ((0.5, 0.5, 3.0), down, ids["ground 0"]),
+        ((2.5, 0.5, 9.0), down, ids["roof"]),
+        ((0.5, 0.5, 2.5), east, ids["wall"]),  # the observed wall voxel
+        ((0.5, 0.5, 3.5), east, -1),  # the wall above it: never observed, unknown
+        ((0.5, 0.5, 1.5), east, -1),  # below the column's lowest observed voxel: unknown
+        ((3.5, 0.5, 3.0), down, -1),  # the unobserved column: unknown
+        ((0.5, 0.5, 3.0), up, -1),  # leaves the map: a miss
+    ]
+    rays = np.array([o + d for o, d, _ in cases], np.float32)
+    t = vmap.surface.scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    got = vmap.surface._hits_to_ids(rays, t)
+    np.testing.assert_array_equal(got, [want for _, _, want in cases])
+    assert np.isfinite(t[:-1]).all() and np.isinf(t[-1])  # unknown hits, then the one miss
