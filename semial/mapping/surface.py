@@ -170,6 +170,7 @@ class Surface:
         self._dirty = np.ones(self.tiles_shape, bool)
         self._quads: dict[tuple[int, int], np.ndarray] = {}
         self._scene: o3d.t.geometry.RaycastingScene | None = None
+        self._tris = np.zeros((0, 3), np.uint32)
         self.num_triangles = 0
         self.rebuilds = 0
 
@@ -211,18 +212,26 @@ class Surface:
         self._dirty[:] = False
         quads = np.concatenate(list(self._quads.values()))
         n = len(quads)
-        base = (np.arange(n, dtype=np.uint32) * 4)[:, None]
-        tris = np.empty((n, 2, 3), np.uint32)
-        tris[:, 0] = base + np.array([0, 1, 2], np.uint32)
-        tris[:, 1] = base + np.array([0, 2, 3], np.uint32)
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(
             o3d.core.Tensor.from_numpy(quads.reshape(-1, 3)),
-            o3d.core.Tensor.from_numpy(tris.reshape(-1, 3)),
+            o3d.core.Tensor.from_numpy(self._triangles(n)),
         )
         self._scene = scene
         self.num_triangles = 2 * n
         self.rebuilds += 1
+
+    def _triangles(self, quads: int) -> np.ndarray:
+        """Vertex indices (2 * quads, 3) uint32 of two triangles per quad of 4 vertices,
+        from a table kept between rebuilds (it only ever grows)."""
+        if len(self._tris) < 2 * quads:
+            n = max(quads, len(self._tris))  # quads: at least twice the table's old quads
+            base = (np.arange(n, dtype=np.uint32) * 4)[:, None]
+            tris = np.empty((n, 2, 3), np.uint32)
+            tris[:, 0] = base + np.array([0, 1, 2], np.uint32)
+            tris[:, 1] = base + np.array([0, 2, 3], np.uint32)
+            self._tris = tris.reshape(-1, 3)
+        return self._tris[: 2 * quads]
 
     # --- casting --------------------------------------------------------------------------
     def cast(
