@@ -26,7 +26,8 @@ from typing import ClassVar
 import numpy as np
 
 from semial.planning.base import PlanningContext, check_altitudes, check_positive
-from semial.planning.information import InformationConfig, InformativePlanner, lift_at_heights
+from semial.planning.information import InformationConfig
+from semial.planning.informative import InformativePlanner, lift_at_heights
 from semial.planning.paths import PathPlanningError
 
 __all__ = ["FrontierConfig", "FrontierPlanner", "frontier_candidates"]

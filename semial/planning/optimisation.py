@@ -37,9 +37,9 @@ from semial.planning.base import (
     check_at_least,
     check_positive,
 )
-from semial.planning.information import (
+from semial.planning.information import InformationConfig
+from semial.planning.informative import (
     MIN_MOVE_M,
-    InformationConfig,
     InformativePlanner,
     altitude_levels,
     lift_at_heights,

@@ -38,12 +38,8 @@ from typing import ClassVar
 import numpy as np
 
 from semial.planning.base import PlanningContext, check_altitudes, check_positive
-from semial.planning.information import (
-    MIN_MOVE_M,
-    InformationConfig,
-    InformativePlanner,
-    altitude_levels,
-)
+from semial.planning.information import InformationConfig
+from semial.planning.informative import MIN_MOVE_M, InformativePlanner, altitude_levels
 from semial.planning.paths import PathPlanningError
 
 __all__ = ["SamplingConfig", "SamplingPlanner", "SearchTree", "motions"]

@@ -5,12 +5,11 @@ from semial.planning import PlanningContext, StartError
 from semial.planning.information import (
     InformationConfig,
     MissionMemory,
-    check_request,
     footprint_overlap,
-    lift_to_floor,
     nadir_poses,
     sequence_information,
 )
+from semial.planning.informative import check_request, lift_to_floor
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import camera_pose
 from tests.semial.planning.map_fixtures import empty_map
