@@ -4,7 +4,8 @@ and ray hits -> voxel ids.
 Why compiled. Each of these is a loop over pixels or keys with a data-dependent branch (a
 probe that stops at its key or an empty slot, a voxel seen for the first time). In numpy
 they were ~25 rounds of whole-batch gathers and scatters; fusing a 400x400 frame of new
-ground took ~28 ms on the 2-core machine, ~60 % of it in the hash and the deduplication.
+ground took ~28 ms on the 2-core machine, more than half of it in the hash and the
+deduplication.
 One compiled pass over the pixels does the same work at memory speed (measured: 48k keys
 inserted into a 1.4 M-voxel table in 1.4 ms). All kernels run on one thread, in a fixed
 order, so the same inputs give the same voxel ids and layers.
