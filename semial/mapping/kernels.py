@@ -41,6 +41,7 @@ __all__ = [
     "index_find",
     "index_insert",
     "raise_columns",
+    "render_layers",
     "store_beliefs",
     "update_voxels",
 ]
@@ -349,3 +350,28 @@ def hits_to_ids(rays, t, origin, inv_res, push, shape, columns, table, bits, sto
         else:
             out[i] = -1
     return out
+
+
+@numba.njit(**_JIT)
+def render_layers(ids, t, labels, uncertainty, probs):
+    """Per-pixel layers of a map render from ray ids (n,) int64 (-1 = unobserved) and hit
+    distances t (n,) float32 (inf = miss): (labels (n,) uint8, 255 where unobserved;
+    uncertainty (n,) float32, NaN where unobserved; depth (n,) float32, NaN where the ray
+    missed), and ``probs`` (n, K) float32 zeroed in place where unobserved. ``labels`` and
+    ``uncertainty`` are the map's layers, indexed by voxel id."""
+    n, k = probs.shape
+    out_labels = np.empty(n, np.uint8)
+    out_uncertainty = np.empty(n, np.float32)
+    depth = np.empty(n, np.float32)
+    for i in range(n):
+        vid = ids[i]
+        if vid >= 0:
+            out_labels[i] = labels[vid]
+            out_uncertainty[i] = uncertainty[vid]
+        else:
+            out_labels[i] = 255
+            out_uncertainty[i] = np.nan
+            for c in range(k):
+                probs[i, c] = 0.0
+        depth[i] = t[i] if np.isfinite(t[i]) else np.nan
+    return out_labels, out_uncertainty, depth

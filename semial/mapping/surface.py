@@ -284,17 +284,16 @@ class Surface:
         ids, _, t = self.cast(pose, intrinsics)
         vmap = self.map
         hw = (intrinsics.height, intrinsics.width)
-        ids = ids.reshape(hw)
-        observed = ids >= 0
-        sel = np.maximum(ids, 0).reshape(-1)
+        ids = ids.reshape(-1)
+        sel = np.maximum(ids, 0)
         with one_torch_thread():  # torch's vectorised exp: ~3x numpy's float32 exp here
             log_probs = torch.from_numpy(vmap._log_probs)
             probs = log_probs.index_select(0, torch.from_numpy(sel)).exp_().numpy()
+        labels, uncertainty, depth = kernels.render_layers(
+            ids, t.reshape(-1), vmap._labels, vmap._uncertainty, probs
+        )
+        ids = ids.reshape(hw)
+        labels, uncertainty, depth = (a.reshape(hw) for a in (labels, uncertainty, depth))
         probs = probs.reshape(*hw, -1)
-        probs *= observed[..., None]  # 0 where unobserved (one pass, no boolean scatter)
-        labels = vmap._labels[sel].reshape(hw)
-        labels[~observed] = 255
-        uncertainty = vmap._uncertainty[sel].reshape(hw)
-        uncertainty[~observed] = np.nan
-        depth = np.where(np.isfinite(t), t, np.nan).reshape(hw).astype(np.float32)
+        observed = ids >= 0
         return MapRender(labels, probs, uncertainty, observed, depth, ids)
