@@ -33,7 +33,7 @@ class VoxelIndex:
         """An index whose id ``i`` is ``keys[i]``; keys must be distinct."""
         keys = np.ascontiguousarray(keys, np.int64)
         index = cls(max(len(keys), 16))
-        ids, new = index.insert_or_find(keys)
+        _, new = index.insert_or_find(keys)
         if new != len(keys):
             raise ValueError(f"keys must be distinct: {len(keys) - new} repeats")
         return index

@@ -190,7 +190,7 @@ class VoxelMap:
         self._bottom_iz = self._columns[:, kernels.BOTTOM]
         self._top_id = self._columns[:, kernels.TOP_ID]
         self._clear_columns()
-        self._table: np.ndarray | None = None  # fusion scratch, see _scratch_table
+        self._table: np.ndarray | None = None  # fusion scratch, see _scratch
         self._slots: np.ndarray | None = None
         self._surface = None
 
@@ -313,7 +313,7 @@ class VoxelMap:
         self._check_frame(depth, pose, intrinsics, probs, uncertainty, train_mask)
         k = self.num_classes
         n = depth.size
-        table = self._scratch_table(n)
+        table, slots = self._scratch(n)
         ray_x, ray_y = _ray_xy(intrinsics)
         cfg = self.config
         keys, like, count, sum_u, trained, stats = kernels.frame_voxels(
@@ -328,7 +328,7 @@ class VoxelMap:
             _NO_MASK if train_mask is None else np.ascontiguousarray(train_mask).reshape(-1),
             np.array([cfg.prob_min, cfg.prob_max, cfg.sum_tolerance], np.float64),
             table,
-            self._scratch_slots(n),
+            slots,
         )
         valid, outside = int(stats[0]), int(stats[1])
         if valid and outside == valid:
@@ -403,18 +403,16 @@ class VoxelMap:
             np.float32
         )
 
-    def _scratch_table(self, pixels: int) -> np.ndarray:
-        """An empty (all -1) int32 hash table of at least 2 * ``pixels`` slots, kept between
-        frames (the fusion kernel leaves it empty again)."""
+    def _scratch(self, pixels: int) -> tuple[np.ndarray, np.ndarray]:
+        """Fusion scratch for a frame of ``pixels``, kept between frames: an empty (all -1)
+        int32 hash table of at least 2 * ``pixels`` slots (the kernel leaves it empty again)
+        and (pixels,) int64 slot positions."""
         size = 1 << max(int(np.ceil(np.log2(2 * max(pixels, 1)))), 4)
         if self._table is None or len(self._table) < size:
             self._table = np.full(size, -1, np.int32)
-        return self._table
-
-    def _scratch_slots(self, pixels: int) -> np.ndarray:
         if self._slots is None or len(self._slots) < pixels:
             self._slots = np.empty(pixels, np.int64)
-        return self._slots
+        return self._table, self._slots
 
     def _grow(self) -> None:
         cap = len(self.index.keys)
