@@ -10,7 +10,9 @@ the driver to scheduling, waiting and reporting.
 Rules that make a sweep safe to kill and rerun:
 
 * a trial is skipped when its run folder lists all its missions, resumed when it has a
-  config.toml, started otherwise; so rerunning the command continues where it stopped;
+  config.toml, started otherwise; so rerunning the command continues where it stopped
+  (the trials it had begun first); a spec that adds variants or grid values to a sweep,
+  every earlier trial unchanged, continues its folder too;
 * a killed worker process is retried by Ray (``max_retries``), and the retry resumes from
   the last completed mission; a trial that raises writes ``error.txt`` in its folder and
   the others go on;
@@ -159,6 +161,9 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
         stored = load_toml(marker)
         if stored == spec.data and not force:
             return
+        if not force and _extends(spec, stored):
+            write_toml_atomic(marker, spec.data)
+            return
         if not force:
             raise OutputError(
                 f"{out} holds a sweep of another spec ({marker}); choose another --out, or "
@@ -174,6 +179,24 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
         shutil.rmtree(aside)
     out.mkdir(parents=True, exist_ok=True)
     write_toml_atomic(marker, spec.data)
+
+
+def _extends(spec: SweepSpec, stored: dict) -> bool:
+    """Whether ``spec`` keeps every trial of the stored spec with the same config (it adds
+    variants or grid values): then its sweep folder continues, the finished trials count."""
+    from semial.config_io import ConfigError
+    from semial.sweep.spec import parse_spec
+
+    try:
+        before = parse_spec(stored)
+    except ConfigError:  # written by another version of semial
+        return False
+    after = {t.name: t.config for t in spec.trials}
+    same_resources = (before.cpus_per_trial, before.gpus_per_trial) == (
+        spec.cpus_per_trial,
+        spec.gpus_per_trial,
+    )
+    return same_resources and all(after.get(t.name) == t.config for t in before.trials)
 
 
 def _start_ray(address: str | None, console: Console):
@@ -212,7 +235,9 @@ def run_sweep(
     def statuses() -> list[TrialStatus]:
         return [trial_status(folders[t.name], t.name, totals[t.name]) for t in spec.trials]
 
+    # Trials a stopped sweep had begun resume first, then the rest in spec order.
     todo = [t for t, s in zip(spec.trials, statuses(), strict=True) if not s.finished]
+    todo.sort(key=lambda t: not (folders[t.name] / "config.toml").is_file())
     if todo:
         _run_on_ray(spec, todo, folders, statuses, address, console)
     final = statuses()

@@ -68,6 +68,22 @@ def test_a_sweep_of_another_spec_is_refused(grid_sweep):
     assert listing(out) == before
 
 
+def test_a_spec_that_adds_grid_values_continues_the_sweep(grid_sweep, tmp_path):
+    import shutil
+
+    from semial.config_io import load_toml
+
+    out = tmp_path / "grid"
+    shutil.copytree(grid_sweep[0], out)
+    before = {name: listing(out / name) for name in ("coverage-seed0", "frontier-seed1")}
+    wider = dict(GRID, grid={"planner": ["coverage", "frontier"], "seed": [0, 1, 2]})
+    result = run_sweep(parse_spec(wider), out)
+    assert {"coverage-seed2", "frontier-seed2"} <= {t.name for t in result.trials}
+    assert not result.failed and (out / "frontier-seed2" / "metrics.csv").is_file()
+    assert {name: listing(out / name) for name in before} == before  # not run again
+    assert load_toml(out / "sweep.toml") == wider
+
+
 def test_bad_specs_are_refused_before_ray_or_any_folder(tmp_path):
     import ray
 
