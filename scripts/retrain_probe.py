@@ -4,11 +4,12 @@ each on the run's test set: does the campaign's re-training budget bind?
 The training set is rebuilt from the run folder (its frames and its human labels up to
 the mission), the model starts from the run's pre-trained checkpoint, and training uses
 the campaign's own re-training config (seed, validation set, early stopping, one-cycle
-schedule planned for the budget), so the run's own budget reproduces its mIoU. One torch
+schedule planned for the budget), so the run's own budget reproduces its mIoU; ``--set``
+changes re-training keys of the run's config (e.g. ``retrain_schedule=plateau``). One torch
 thread; one JSON line per budget on stdout and appended to ``--out``.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/retrain_probe.py RUN MISSION STEPS... \
-        [--out probe.jsonl]
+        [--set KEY=VALUE ...] [--out probe.jsonl]
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ import numpy as np
 import torch
 
 from semial.campaign.campaign import _evaluate, _train_config
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.world import World
+from semial.cli.common import parse_sets
 from semial.config_io import load_toml
 from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
@@ -53,10 +55,12 @@ def main() -> None:
     parser.add_argument("run", type=Path)
     parser.add_argument("mission", type=int)
     parser.add_argument("steps", type=int, nargs="+", help="re-training budgets to try")
+    parser.add_argument("--set", action="append", default=[], help="config KEY=VALUE")
     parser.add_argument("--out", type=Path, help="JSON-lines file to append to")
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = CampaignConfig.from_dict(load_toml(args.run / "config.toml"))
+    config = with_overrides(config, parse_sets(args.set))
     if config.labelling.strategy != "full":
         raise SystemExit(f"{args.run}: a full-strategy run is needed (pseudo labels are not kept)")
     row = json.loads((args.run / "state.json").read_text())["missions"][args.mission]
@@ -80,6 +84,7 @@ def main() -> None:
             mission=args.mission,
             images=len(data),
             budget=steps,
+            schedule=cfg.retrain_schedule,
             steps=result.steps,
             stopped_early=result.stopped_early,
             best_val_miou=round(result.best_val_miou, 4),

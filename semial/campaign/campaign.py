@@ -82,15 +82,16 @@ def _planner(config: CampaignConfig, mission: int, world: World):
 
 
 def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
-    """Re-training to convergence: at most ``retrain_steps`` steps (the one-cycle schedule's
-    length), validated every ``validate_every`` steps, stopped after ``patience``
-    validations without improvement; the same for every strategy."""
+    """Re-training to convergence: at most ``retrain_steps`` steps, validated every
+    ``validate_every`` steps, stopped after ``patience`` validations without improvement
+    (``plateau``: after the last of its learning-rate drops); the same for every strategy."""
     preset = MODEL_PRESETS[config.model]
     return replace(
         preset.training,
         epochs=max(1, config.retrain_steps // config.validate_every),
         steps_per_epoch=config.validate_every,
         patience=config.patience,
+        schedule=config.retrain_schedule,
         class_weighting=config.class_weighting,
         image_size=None,
         seed=seed,

@@ -212,6 +212,11 @@ class CampaignConfig:
     retrain_steps: Annotated[int, Field(ge=1)] = 600
     """Most optimizer steps of each re-training, the same for every strategy (the one-cycle
     schedule is planned for them); early stopping usually ends sooner."""
+    retrain_schedule: Literal["one_cycle", "plateau"] = "one_cycle"
+    """Learning-rate schedule of re-training (``TrainConfig.schedule``): ``one_cycle``
+    planned for ``retrain_steps``, or ``plateau``: the rate lowered tenfold whenever
+    ``patience`` validations bring no better validation mIoU, stopped at the third
+    plateau, so re-training runs to convergence and ``retrain_steps`` only caps it."""
     validate_every: Annotated[int, Field(ge=1)] = 25
     """Optimizer steps between two validations (the early-stopping check)."""
     patience: Annotated[int, Field(ge=1)] = 6

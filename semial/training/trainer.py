@@ -1,7 +1,9 @@
 """Training of the Bayesian ERFNet on human and pseudo labels.
 
 AdamW with a one-cycle learning rate whose ``total_steps`` is exactly the number of
-optimizer steps the run is planned for (epochs x steps per epoch); weight decay
+optimizer steps the run is planned for (epochs x steps per epoch), or a plateau schedule
+(warm-up, then the peak rate divided by ten whenever validation stops improving, stop at
+the last plateau: training to convergence whatever the step budget); weight decay
 (1 - p) / (2 N) for dropout p and N training images (the MC-dropout prior); batches that mix
 human and pseudo samples at a fixed ratio; a per-source pixel weight in a cross entropy that
 ignores label 255; early stopping on validation mIoU, restoring the best weights.
@@ -60,14 +62,29 @@ class TrainConfig:
     When one of the two pools is empty, whole batches come from the other."""
     steps_per_epoch: int | None = None
     """Optimizer steps per epoch; None: ceil(training images / batch_size)."""
+    schedule: Literal["one_cycle", "plateau"] = "one_cycle"
+    """``one_cycle``: from lr up to max_lr over the first pct_start of the planned steps,
+    then down to final_lr at the last one; early stopping ends it wherever it has got to.
+    ``plateau``: from lr up to max_lr over warmup_steps, then max_lr until ``patience``
+    validations bring no better validation mIoU, then that rate times plateau_factor, and
+    so on; the run stops at the plateau that follows the last of plateau_drops drops (or
+    at the step budget). A stop always comes after the rate has been lowered, so the kept
+    weights are never those of a run cut short at its peak rate, and the steps taken are
+    what convergence needed rather than the budget."""
     lr: float = 1e-5
-    """Initial learning rate of the one-cycle schedule."""
+    """Initial learning rate (start of the warm-up)."""
     max_lr: float = 0.05
-    """Peak learning rate of the one-cycle schedule."""
+    """Peak learning rate."""
     final_lr: float = 1e-4
     """Learning rate of the last step of the one-cycle schedule."""
     pct_start: float = 0.3
-    """Fraction of the steps spent warming up from lr to max_lr."""
+    """One-cycle: fraction of the steps spent warming up from lr to max_lr."""
+    warmup_steps: int = 100
+    """Plateau: steps of the linear warm-up from lr to max_lr."""
+    plateau_factor: float = 0.1
+    """Plateau: the learning rate's factor at each drop."""
+    plateau_drops: int = 2
+    """Plateau: drops of the learning rate before the final plateau ends the run."""
     weight_decay: float | None = None
     """AdamW weight decay; None: (1 - p) / (2 N), dropout p, N training images."""
     human_weight: float = 1.0
@@ -75,12 +92,14 @@ class TrainConfig:
     pseudo_weight: float = 1.0
     """Loss weight of a pseudo-labelled pixel."""
     patience: int = 20
-    """Stop after this many epochs without a better validation mIoU."""
+    """Stop (plateau: lower the learning rate, or stop after the last drop) after this many
+    epochs without a better validation mIoU."""
     warmup_without_stopping: bool = True
-    """Count patience only after the one-cycle warm-up (the first ``pct_start`` of the
-    epochs): the validation mIoU dips while the learning rate climbs to its peak, and a
-    stop there or just after it keeps an unconverged model (pre-training stopped one epoch
-    after its peak with a source-style validation mIoU of 0.35)."""
+    """Count patience only after the warm-up (one-cycle: the first ``pct_start`` of the
+    epochs; plateau: the epochs of ``warmup_steps``): the validation mIoU dips while the
+    learning rate climbs to its peak, and a stop there or just after it keeps an
+    unconverged model (pre-training stopped one epoch after its peak with a source-style
+    validation mIoU of 0.35)."""
     image_size: int | None = None
     """Train on (image_size, image_size) px images (RGB area/linear, labels nearest);
     None: use the images as they are (they must share a size)."""
@@ -112,6 +131,13 @@ class TrainConfig:
             raise ValueError(
                 f"need 0 < lr <= max_lr and final_lr > 0, got lr={self.lr}, "
                 f"max_lr={self.max_lr}, final_lr={self.final_lr}"
+            )
+        if self.schedule not in ("one_cycle", "plateau"):
+            raise ValueError(f"schedule must be one_cycle or plateau, got {self.schedule!r}")
+        if self.warmup_steps < 0 or self.plateau_drops < 0 or not 0 < self.plateau_factor < 1:
+            raise ValueError(
+                "need warmup_steps >= 0, plateau_drops >= 0 and 0 < plateau_factor < 1, got "
+                f"{self.warmup_steps}, {self.plateau_drops}, {self.plateau_factor}"
             )
         if min(self.human_weight, self.pseudo_weight) < 0 or (
             self.human_weight == 0 and self.pseudo_weight == 0
@@ -145,7 +171,7 @@ class TrainResult:
     steps: int
     """Optimizer steps taken."""
     total_steps: int
-    """Steps the one-cycle schedule was planned for (epochs x steps per epoch)."""
+    """The step budget (epochs x steps per epoch; one-cycle: what it was planned for)."""
     stopped_early: bool
     weight_decay: float
     lrs: tuple[float, ...]
@@ -361,22 +387,36 @@ def train(
         if config.weight_decay is not None
         else (1.0 - model.config.dropout) / (2.0 * n_images)
     )
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=weight_decay)
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(
-        optimizer,
-        max_lr=config.max_lr,
-        total_steps=total_steps,
-        pct_start=config.pct_start,
-        div_factor=config.max_lr / config.lr,
-        final_div_factor=config.lr / config.final_lr,
-    )
+    drops = 0  # plateau: learning-rate drops so far
+    if config.schedule == "one_cycle":
+        optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=weight_decay)
+        scheduler = torch.optim.lr_scheduler.OneCycleLR(
+            optimizer,
+            max_lr=config.max_lr,
+            total_steps=total_steps,
+            pct_start=config.pct_start,
+            div_factor=config.max_lr / config.lr,
+            final_div_factor=config.lr / config.final_lr,
+        )
+        warmup_epochs = math.ceil(config.pct_start * config.epochs)
+    else:
+        optimizer = torch.optim.AdamW(
+            model.parameters(), lr=config.max_lr, weight_decay=weight_decay
+        )
+        start = config.lr / config.max_lr
+
+        def plateau_scale(step: int) -> float:
+            rise = 1.0 if step >= config.warmup_steps else step / config.warmup_steps
+            return (start + (1.0 - start) * rise) * config.plateau_factor**drops
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, plateau_scale)
+        warmup_epochs = math.ceil(config.warmup_steps / steps_per_epoch)
     scaler = torch.amp.GradScaler(dev.type) if config.autocast == "float16" else None
     rng = np.random.default_rng(config.seed)
     sampler = MixedBatchSampler(human, pseudo, config.batch_size, config.human_per_batch, rng)
     stopper = EarlyStopping(config.patience)
     per_class = class_weights(train_set, model.num_classes, config.class_weighting)
     weights = None if per_class is None else torch.from_numpy(per_class).to(dev)
-    warmup_epochs = math.ceil(config.pct_start * config.epochs)
     best_state = None
     lrs: list[float] = []
     history: list[EpochRecord] = []
@@ -422,7 +462,12 @@ def train(
             if config.warmup_without_stopping and epoch + 1 <= warmup_epochs:
                 stopper.bad = 0  # epochs without improvement count from the peak on
             if val_set is not None and stopper.stop:
-                break
+                if config.schedule == "one_cycle" or drops == config.plateau_drops:
+                    break
+                drops += 1  # the next plateau at a tenth of the rate (plateau_factor)
+                for group in optimizer.param_groups:
+                    group["lr"] *= config.plateau_factor
+                stopper.bad = 0
     model.eval()
     if best_state is not None:
         model.load_state_dict(best_state)

@@ -82,6 +82,10 @@ def test_config_validation():
         TrainConfig(batch_size=4, human_per_batch=6)
     with pytest.raises(ValueError, match="lr <= max_lr"):
         TrainConfig(lr=0.1, max_lr=0.01)
+    with pytest.raises(ValueError, match="schedule must be one_cycle or plateau"):
+        TrainConfig(schedule="cosine")
+    with pytest.raises(ValueError, match="0 < plateau_factor < 1"):
+        TrainConfig(plateau_factor=1.0)
 
 
 def test_learns_a_simple_task():
@@ -283,6 +287,49 @@ def test_no_early_stop_during_the_warm_up():
     warmup = math.ceil(base.pct_start * base.epochs)  # 3 epochs of warm-up
     assert free.epochs_run < warmup
     assert kept.epochs_run == warmup + base.patience  # patience counted from the peak on
+
+
+def test_plateau_schedule_drops_the_rate_at_each_plateau_and_stops_after_the_last():
+    # As above, the validation mIoU never improves after the first epoch: each plateau
+    # lasts ``patience`` epochs after the warm-up, then the rate drops tenfold; the third
+    # plateau (after plateau_drops = 2 drops) ends the run, far within its budget.
+    data = LabelledSet(_halves(4, 0))
+    val = LabelledSet(_halves(2, 3))
+    cfg = TrainConfig(
+        schedule="plateau",
+        epochs=30,
+        steps_per_epoch=1,
+        lr=1e-6,
+        max_lr=2e-6,
+        warmup_steps=2,
+        patience=2,
+        plateau_drops=2,
+        seed=0,
+    )
+    result = train(NET.build(seed=0), data, val, cfg, progress=False)
+    assert result.stopped_early and result.steps == 8 and result.total_steps == 30
+    expected = [1e-6, 1.5e-6, 2e-6, 2e-6, 2e-7, 2e-7, 2e-8, 2e-8]
+    assert list(result.lrs) == pytest.approx(expected, rel=1e-9)
+    assert [h.lr for h in result.history] == pytest.approx(expected, rel=1e-9)
+
+
+def test_plateau_schedule_learns_and_stops_at_its_budget_at_the_latest():
+    model = NET.build(seed=0)
+    data = LabelledSet(_halves(6, 0) + _halves(2, 1, SOURCE_PSEUDO))
+    val = LabelledSet(_halves(4, 2))
+    cfg = TrainConfig(
+        schedule="plateau",
+        epochs=8,
+        steps_per_epoch=3,
+        lr=2e-3,
+        max_lr=1e-2,
+        warmup_steps=3,
+        patience=8,
+        augment=False,
+    )
+    result = train(model, data, val, cfg, progress=False)
+    assert result.steps == result.total_steps == 24 and not result.stopped_early
+    assert max(result.lrs) == pytest.approx(1e-2) and result.best_val_miou > 0.4
 
 
 def test_class_weights_favour_rare_classes_with_a_mean_pixel_weight_of_one():
