@@ -1,8 +1,9 @@
 """Campaign configuration: every setting of a run, saved as ``config.toml`` beside it.
 
 Presets are plain values (``PRESETS``): ``smoke`` (a tiny campaign, minutes in CI),
-``quick`` (the CPU default) and ``paper`` (the reference protocol: 10 missions of 1800 s at
-30 m, 400 px images, the full-width network; for a GPU). Overrides from the command line or
+``quick`` (the CPU default), ``study`` (the reference protocol at CPU scale) and ``paper``
+(the reference's numbers: 10 missions of 1800 s at 30 m, 400 px images, the full-width
+network; for a GPU). Overrides from the command line or
 a file are applied with :func:`with_overrides`.
 
 Configs are validated completely when they are built (pydantic dataclasses, strict; see
@@ -331,7 +332,14 @@ PRESETS: dict[str, CampaignConfig] = {
         # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
         # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
         class_weighting="inverse_sqrt",
-        retrain_steps=400,
+        # Re-training to convergence (docs/results/study-400-steps/convergence.md): a
+        # one-cycle schedule of 400 steps ended 48 of 54 re-trainings at its budget, still
+        # gaining (most for the planner with the most images), and a longer one-cycle with
+        # early stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The
+        # plateau schedule stopped on its own after ~1050 steps with a higher test mIoU;
+        # 2000 steps only cap it.
+        retrain_steps=2000,
+        retrain_schedule="plateau",
         validate_every=20,
         patience=5,
         mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
@@ -344,6 +352,7 @@ PRESETS: dict[str, CampaignConfig] = {
         missions=10,
         model="paper",
         retrain_steps=5000,
+        retrain_schedule="plateau",  # as the study: early stopping never at the peak rate
         validate_every=100,
         patience=5,
         validation_images=50,

@@ -55,7 +55,8 @@ def test_class_mix_counts_labelled_pixels_only():
 def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
     config = campaign_preset("study")
     cfg = _train_config(config, seed=7)
-    assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 400
+    assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 2000
+    assert cfg.schedule == "plateau"  # the budget only caps it
     assert cfg.steps_per_epoch == config.validate_every and cfg.patience == config.patience
     semi = with_overrides(config, {"labelling": {"strategy": "semi"}})
     assert _train_config(semi, seed=7) == cfg
