@@ -12,7 +12,9 @@ Rules that make a sweep safe to kill and rerun:
 * a trial is skipped when its run folder lists all its missions, resumed when it has a
   config.toml, started otherwise; so rerunning the command continues where it stopped
   (the trials it had begun first); a spec that adds variants or grid values to a sweep,
-  every earlier trial unchanged, continues its folder too;
+  every earlier trial unchanged, continues its folder too; a sweep whose trial folders
+  were run with another config (e.g. by an older preset) is refused before anything runs,
+  so that one report never mixes two protocols;
 * a killed worker process is retried by Ray (``max_retries``), and the retry resumes from
   the last completed mission; a trial that raises writes ``error.txt`` in its folder and
   the others go on;
@@ -159,16 +161,16 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
         from semial.config_io import load_toml
 
         stored = load_toml(marker)
-        if stored == spec.data and not force:
-            return
-        if not force and _extends(spec, stored):
-            write_toml_atomic(marker, spec.data)
-            return
         if not force:
-            raise OutputError(
-                f"{out} holds a sweep of another spec ({marker}); choose another --out, or "
-                "pass --force to delete its trials and start over"
-            )
+            if stored != spec.data and not _extends(spec, stored):
+                raise OutputError(
+                    f"{out} holds a sweep of another spec ({marker}); choose another --out, "
+                    "or pass --force to delete its trials and start over"
+                )
+            _check_trial_configs(spec, out)
+            if stored != spec.data:  # it adds trials: the folder continues
+                write_toml_atomic(marker, spec.data)
+            return
     exists = check_output_folder(out, marker=MARKER, kind="sweep folder", force=force)
     if exists:
         import shutil
@@ -179,6 +181,27 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
         shutil.rmtree(aside)
     out.mkdir(parents=True, exist_ok=True)
     write_toml_atomic(marker, spec.data)
+
+
+def _check_trial_configs(spec: SweepSpec, out: Path) -> None:
+    """Refuse a sweep folder holding trials run with another config than ``spec`` gives
+    them now (a preset changed since): resuming them would fail and skipping the finished
+    ones would put two protocols into one report."""
+    from semial.campaign.run_folder import MARKER as RUN_MARKER
+    from semial.campaign.run_folder import RunFolder
+
+    changed = [
+        t.name
+        for t in spec.trials
+        if (out / t.name / RUN_MARKER).is_file()
+        and RunFolder.stored_config(out / t.name).to_dict() != t.config.to_dict()
+    ]
+    if changed:
+        raise OutputError(
+            f"{len(changed)} trial folder(s) in {out} were run with another config than the "
+            f"spec gives them now (an older preset?): {', '.join(changed)}; choose another "
+            "--out, or pass --force to delete its trials and start over"
+        )
 
 
 def _extends(spec: SweepSpec, stored: dict) -> bool:

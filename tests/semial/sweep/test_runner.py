@@ -84,6 +84,20 @@ def test_a_spec_that_adds_grid_values_continues_the_sweep(grid_sweep, tmp_path):
     assert load_toml(out / "sweep.toml") == wider
 
 
+def test_trials_run_by_an_older_preset_are_refused(grid_sweep, monkeypatch):
+    from dataclasses import replace
+
+    from semial.campaign.config import PRESETS
+    from sim3d.files import OutputError
+
+    out, _ = grid_sweep
+    before = listing(out)
+    monkeypatch.setitem(PRESETS, "smoke", replace(PRESETS["smoke"], retrain_steps=39))
+    with pytest.raises(OutputError, match="4 trial folder.s. in .* another config"):
+        run_sweep(parse_spec(GRID), out)
+    assert listing(out) == before
+
+
 def test_bad_specs_are_refused_before_ray_or_any_folder(tmp_path):
     import ray
 
