@@ -332,7 +332,7 @@ PRESETS: dict[str, CampaignConfig] = {
         # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
         # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
         class_weighting="inverse_sqrt",
-        # Re-training to convergence (docs/results/study-400-steps/convergence.md): a
+        # Re-training to convergence (docs/results/retraining/README.md): a
         # one-cycle schedule of 400 steps ended 48 of 54 re-trainings at its budget, still
         # gaining (most for the planner with the most images), and a longer one-cycle with
         # early stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The

@@ -239,24 +239,29 @@ def _clicks_table(efforts) -> list[str]:
 
 
 def _run_table(runs: list[RunRecord]) -> list[str]:
+    """One row per run: its re-training schedule and step budget, the steps each
+    re-training took, how many ended at the budget (not converged by its own rule), and
+    the wall time of its completed missions."""
     lines = [
         "",
         "## Runs",
         "",
-        "| run | planner / strategy | seed | re-training steps per mission | wall time (min) |",
-        "| --- | --- | --- | --- | --- |",
+        "| run | planner / strategy | seed | re-training | steps per mission | at the budget "
+        "| wall time (min) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for run in runs:
+        c = run.config
+        head = f"| {run.root.name} | {run.group} | {c.seed} | "
+        head += f"{c.retrain_schedule.replace('_', '-')}, at most {c.retrain_steps} steps"
         if not run.rows:
-            lines.append(
-                f"| {run.root.name} | {run.group} | {run.config.seed} | no mission yet | - |"
-            )
+            lines.append(f"{head} | no mission yet | - | - |")
             continue
-        steps = ", ".join(str(r.get("train_steps", "?")) for r in run.rows)
+        taken = [r.get("train_steps") for r in run.rows]
+        steps = ", ".join("?" if n is None else str(n) for n in taken)
+        capped = sum(1 for n in taken if n is not None and n >= c.retrain_steps)
         wall = sum(float(r.get("wall_time_s", 0.0)) for r in run.rows) / 60
-        lines.append(
-            f"| {run.root.name} | {run.group} | {run.config.seed} | {steps} | {wall:.1f} |"
-        )
+        lines.append(f"{head} | {steps} | {capped}/{len(taken)} | {wall:.1f} |")
     return lines
 
 

@@ -64,9 +64,11 @@ def test_report_aggregates_seeds_per_mission(runs, tmp_path):
         "| frontier / semi | 0 | 2 | 6.0 | 2000 | - | - | 0.300 ± 0.100 | 0.600 ± 0.100 | 0.200 |",
     ]
     assert lines[2] == "Runs: f0, f1, c0, empty"
-    # the runs table: re-training steps per mission; a run without a mission says so
-    assert "| f0 | frontier / semi | 0 | 40, 40 | 0.0 |" in lines
-    assert "| empty | local / semi | 0 | no mission yet | - |" in lines
+    # the runs table: schedule and budget, steps per mission and how many ended at the
+    # budget (the smoke preset's 40 steps); a run without a mission says so
+    smoke = "one-cycle, at most 40 steps"
+    assert f"| f0 | frontier / semi | 0 | {smoke} | 40, 40 | 2/2 | 0.0 |" in lines
+    assert f"| empty | local / semi | 0 | {smoke} | no mission yet | - | - |" in lines
     names = sorted(p.name for p in (tmp_path / "report").iterdir())
     figures = ["curves_vs_images.png", "curves_vs_missions.png", "curves_vs_pixels.png"]
     assert names == [*figures, "report.md"]  # no paths flown yet
