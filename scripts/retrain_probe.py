@@ -24,30 +24,27 @@ import numpy as np
 import torch
 
 from semial.campaign.campaign import _evaluate, _train_config
-from semial.campaign.config import CampaignConfig, with_overrides
+from semial.campaign.config import with_overrides
 from semial.campaign.frames import FrameStore
+from semial.campaign.labels import training_set
+from semial.campaign.run_folder import RunFolder
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
-from semial.config_io import load_toml
-from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
-from semial.training import LabelledSet, Sample, train
+from semial.training import LabelledSet, train
 
 
-def training_set(run: Path, mission: int) -> LabelledSet:
-    """The densely human-labelled images of missions 0 .. ``mission`` (capture order)."""
+def mission_training_set(run: RunFolder, mission: int) -> LabelledSet:
+    """What the campaign trained on after ``mission``: the human labels of missions
+    0 .. ``mission`` (``full``: no pseudo labels, so the map is not needed)."""
     human: dict[str, np.ndarray] = {}
     for m in range(mission + 1):
-        with np.load(run / "labels" / f"mission_{m:02d}.npz") as data:
-            human.update({key.replace("|", "/"): data[key] for key in data.files})
-    store = FrameStore(run / "frames")
-    samples = []
-    for m in range(mission + 1):
-        for key in store.keys(m):
-            labels = human.get(key)
-            if labels is not None and (labels != IGNORE_INDEX).any():
-                samples.append(Sample.from_labels(store.load(key).rgb, labels))
-    return LabelledSet(samples)
+        data = run.load_arrays("labels", m)
+        human.update({key.replace("|", "/"): v for key, v in data.items()})
+    store = FrameStore(run.root / "frames")
+    rng = np.random.default_rng(0)  # unused: full labels draw nothing
+    data, _ = training_set(store, human, None, run.config.labelling, None, rng)
+    return data
 
 
 def main() -> None:
@@ -59,15 +56,15 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="JSON-lines file to append to")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    config = CampaignConfig.from_dict(load_toml(args.run / "config.toml"))
-    config = with_overrides(config, parse_sets(args.set))
+    run = RunFolder(args.run, RunFolder.stored_config(args.run))
+    config = with_overrides(run.config, parse_sets(args.set))
     if config.labelling.strategy != "full":
         raise SystemExit(f"{args.run}: a full-strategy run is needed (pseudo labels are not kept)")
-    row = json.loads((args.run / "state.json").read_text())["missions"][args.mission]
-    world = World(config)
-    data = training_set(args.run, args.mission)
+    row = run.state()["missions"][args.mission]
+    data = mission_training_set(run, args.mission)
     if len(data) != row["train_images"]:
         raise SystemExit(f"rebuilt {len(data)} training images, the run had {row['train_images']}")
+    world = World(config)
     m = config.mission
     base = config.pretrain.checkpoint(config.model, m.image_size, m.fov_deg, progress=False)
     k = world.scene.classes.num_classes

@@ -88,7 +88,7 @@ def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
     preset = MODEL_PRESETS[config.model]
     return replace(
         preset.training,
-        epochs=max(1, config.retrain_steps // config.validate_every),
+        epochs=config.retrain_budget // config.validate_every,
         steps_per_epoch=config.validate_every,
         patience=config.patience,
         schedule=config.retrain_schedule,

@@ -3,8 +3,8 @@
 Presets are plain values (``PRESETS``): ``smoke`` (a tiny campaign, minutes in CI),
 ``quick`` (the CPU default), ``study`` (the reference protocol at CPU scale) and ``paper``
 (the reference's numbers: 10 missions of 1800 s at 30 m, 400 px images, the full-width
-network; for a GPU). Overrides from the command line or
-a file are applied with :func:`with_overrides`.
+network; for a GPU). Overrides from the command line or a file are applied with
+:func:`with_overrides`.
 
 Configs are validated completely when they are built (pydantic dataclasses, strict; see
 :mod:`semial.config_io`): types, tuple lengths, ranges and choices per field, then the
@@ -284,6 +284,12 @@ class CampaignConfig:
                 f"{self.retrain_steps}"
             )
         planner_config(CAMPAIGN_PLANNERS[self.planner], **self.planner_options)
+
+    @property
+    def retrain_budget(self) -> int:
+        """The steps a re-training may take: ``retrain_steps`` rounded down to whole
+        validation intervals (at least one)."""
+        return max(1, self.retrain_steps // self.validate_every) * self.validate_every
 
     def to_dict(self) -> dict:
         return to_plain(self)

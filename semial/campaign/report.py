@@ -253,13 +253,13 @@ def _run_table(runs: list[RunRecord]) -> list[str]:
     for run in runs:
         c = run.config
         head = f"| {run.root.name} | {run.group} | {c.seed} | "
-        head += f"{c.retrain_schedule.replace('_', '-')}, at most {c.retrain_steps} steps"
+        head += f"{c.retrain_schedule.replace('_', '-')}, at most {c.retrain_budget} steps"
         if not run.rows:
             lines.append(f"{head} | no mission yet | - | - |")
             continue
         taken = [r.get("train_steps") for r in run.rows]
         steps = ", ".join("?" if n is None else str(n) for n in taken)
-        capped = sum(1 for n in taken if n is not None and n >= c.retrain_steps)
+        capped = sum(1 for n in taken if n is not None and n >= c.retrain_budget)
         wall = sum(float(r.get("wall_time_s", 0.0)) for r in run.rows) / 60
         lines.append(f"{head} | {steps} | {capped}/{len(taken)} | {wall:.1f} |")
     return lines

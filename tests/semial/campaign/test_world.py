@@ -57,6 +57,9 @@ def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
     cfg = _train_config(config, seed=7)
     assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 2000
     assert cfg.schedule == "plateau"  # the budget only caps it
+    # a budget between two validations is rounded down to whole validation intervals
+    odd = with_overrides(config, {"retrain_steps": 2010})
+    assert odd.retrain_budget == 2000 == _train_config(odd, seed=7).epochs * 20
     assert cfg.steps_per_epoch == config.validate_every and cfg.patience == config.patience
     semi = with_overrides(config, {"labelling": {"strategy": "semi"}})
     assert _train_config(semi, seed=7) == cfg
