@@ -275,7 +275,7 @@ class BlockCaster:
                 in_split, np.where(old, np.maximum(self.zhi, self._was_hi), self.zhi), -np.inf
             ),
         )
-        ray_start, holder, entry = routing.holders(
+        ray_start, holder, entry, pair_ray, first, second = routing.holders(
             ray_start,
             units,
             entry,
@@ -289,9 +289,7 @@ class BlockCaster:
             merged,
             self.stale,
         )
-        pair_ray = np.repeat(np.arange(n), np.diff(ray_start))
         self._casts += 1
-        first, second = routing.firsts(entry, ray_start)
         self._cast_pairs(rays, t, first[first >= 0], holder, pair_ray)
         rest = routing.rest(first, second, t, ray_start, entry)
         self._cast_pairs(rays, t, rest, holder, pair_ray)

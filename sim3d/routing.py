@@ -8,7 +8,6 @@ import numba
 import numpy as np
 
 __all__ = [
-    "firsts",
     "gather",
     "group",
     "holders",
@@ -208,24 +207,6 @@ def route(rays, xb, yb, zlo, zhi, pad, pair_block, pair_t, ray_start):
 
 
 @numba.njit(**_JIT)
-def firsts(pair_t, ray_start):
-    """Per ray: its pair of smallest entry distance (n,) int64 (-1: no pair) and the
-    smallest entry distance of its other pairs (n,) float64 (inf: none)."""
-    n = len(ray_start) - 1
-    first = np.full(n, -1, np.int64)
-    second = np.full(n, np.inf)
-    for i in range(n):
-        for k in range(ray_start[i], ray_start[i + 1]):
-            if first[i] < 0 or pair_t[k] < pair_t[first[i]]:
-                if first[i] >= 0:
-                    second[i] = min(second[i], pair_t[first[i]])
-                first[i] = k
-            else:
-                second[i] = min(second[i], pair_t[k])
-    return first, second
-
-
-@numba.njit(**_JIT)
 def rest(first, second, t, ray_start, entry):
     """The pairs (k,) int64, other than the first, that may hold a nearer hit than ``t``
     (n,): of the rays whose hit lies beyond their second entry distance, those entered
@@ -289,7 +270,10 @@ def holders(
     stale,
 ):
     """(ray, unit) pairs, and (ray, block) pairs of the rays meeting split units -> (ray,
-    holder) pairs: ray_start (n + 1,), holder (m,) int64, entry (m,) float64. A ray is cast
+    holder) pairs: ray_start (n + 1,), holder (m,) int64, entry (m,) float64, pair_ray (m,)
+    int64 (the ray of each pair), and per ray the pair of smallest entry distance (n,)
+    int64 (-1: none) and the smallest entry distance of its other pairs (n,) float64 (inf:
+    none). A ray is cast
     against a unit's merged scene (holder nb + unit) when the unit is not split, or when
     its merged scene is still built and the ray meets none of its stale blocks; otherwise
     against each block of the unit it meets (holder = block id). sub_of_ray (n,) maps a
@@ -299,6 +283,9 @@ def holders(
     cap = u_start[n] + b_start[len(b_start) - 1]
     out_holder = np.empty(cap, np.int64)
     out_t = np.empty(cap)
+    pair_ray = np.empty(cap, np.int64)
+    first = np.full(n, -1, np.int64)
+    second = np.full(n, np.inf)
     k = 0
     for i in range(n):
         out_start[i] = k
@@ -322,8 +309,16 @@ def holders(
                     out_holder[k] = b_ids[q]
                     out_t[k] = b_entry[q]
                     k += 1
+        for q in range(out_start[i], k):
+            pair_ray[q] = i
+            if first[i] < 0 or out_t[q] < out_t[first[i]]:
+                if first[i] >= 0:
+                    second[i] = min(second[i], out_t[first[i]])
+                first[i] = q
+            else:
+                second[i] = min(second[i], out_t[q])
     out_start[n] = k
-    return out_start, out_holder[:k], out_t[:k]
+    return out_start, out_holder[:k], out_t[:k], pair_ray[:k], first, second
 
 
 @numba.njit(**_JIT)

@@ -5,11 +5,12 @@ flat top at the centre height of its top observed voxel, each unobserved column 
 top at the prior ground height ``VoxelMapConfig.prior_ground_z``; vertical walls join
 neighbouring columns of different heights, so the surface is watertight and a ray meets
 the top face of exactly the column below it. Runs of equal height along x are merged into
-one quad, walls along y (and x) likewise, and a tile of equal heights is one quad: flat
-ground, roofs and unexplored space cost a few triangles. For aerial views this is the
-cheapest correct choice: on the benchmark's 300 m x 300 m town at 0.3 m it has 0.30 M
-triangles where a 2-triangles-per-column grid has 2 M (Open3D's BVH build of 2 M
-triangles alone measured ~1.4 s here, of 0.3 M about 0.3-0.45 s).
+one quad and equal runs of consecutive rows into one rectangle, walls along y (and x)
+likewise, and a tile of equal heights is one quad: flat ground, roofs and unexplored space
+cost a few triangles. For aerial views this is the cheapest correct choice: on the
+benchmark's 300 m x 300 m town at 0.3 m, fully mapped, it has 0.29 M quads (0.1 M tops,
+0.19 M walls; 0.59 M triangles) where a 2-triangles-per-column grid has 2 M triangles
+(Open3D's BVH build costs ~0.35-0.7 us per triangle here).
 
 Keeping it current. The columns are cut into square tiles (``tile_columns``), and the
 tiles are ray cast in blocks (:class:`sim3d.raycast.BlockCaster`): a ray is cast only
@@ -134,10 +135,9 @@ def heightfield_quads(
         start[:, 1:] = ht[:, 1:] != ht[:, :-1]
         s = np.flatnonzero(start)
         e = np.r_[s[1:], a * b] - 1
-        j, i0, i1 = s // a, s % a, e % a + 1
+        j0, j1, i0, i1, z = _stack_runs(s // a, s % a, e % a + 1, ht.ravel()[s])
         xa, xb = x0 + i0 * res, x0 + i1 * res
-        ya, yb = y0 + j * res, y0 + (j + 1) * res
-        z = ht.ravel()[s]
+        ya, yb = y0 + j0 * res, y0 + j1 * res
         parts.append(_quads(xa, ya, z, xb, ya, z, xb, yb, z, xa, yb, z))
     # Walls on x edges (between column i-1 and i), runs along y.
     left = np.empty_like(heights)
@@ -149,6 +149,21 @@ def heightfield_quads(
     below[:, 0] = heights[:, 0] if south is None else south
     parts.append(_walls(below.T, heights.T, y0, x0, res, along_y=False))
     return np.concatenate(parts)
+
+
+def _stack_runs(j, i0, i1, z):
+    """Runs of equal height along x (row j, columns i0..i1 - 1, height z; (r,) each) ->
+    rectangles (j0, j1, i0, i1, z): runs with the same columns and height in consecutive
+    rows merged. A roof or a flat road is then a few quads instead of one per row: ~40 %
+    fewer top quads on a mapped town, and every triangle costs BVH build time."""
+    order = np.lexsort((j, z, i1, i0))
+    j, i0, i1, z = j[order], i0[order], i1[order], z[order]
+    stacked = np.zeros(len(j), bool)
+    stacked[1:] = (i0[1:] == i0[:-1]) & (i1[1:] == i1[:-1]) & (z[1:] == z[:-1])
+    stacked[1:] &= j[1:] == j[:-1] + 1
+    first = np.flatnonzero(~stacked)
+    last = np.r_[first[1:], len(j)] - 1
+    return j[first], j[last] + 1, i0[first], i1[first], z[first]
 
 
 def _walls(lo_side, hi_side, e0, r0, res, along_y):

@@ -60,6 +60,23 @@ def test_heightfield_quads_hand_case():
     assert np.all(wall[:, 0] == 0) and np.ptp(wall[:, 1]) == 3 and np.ptp(wall[:, 2]) == 4
 
 
+def test_heightfield_tops_are_rectangles():
+    """A 3 x 4 roof on flat ground: runs of equal height in consecutive rows are one quad,
+    so the tops are 5 rectangles (ground west, roof, ground east, ground south and north of
+    it), not one quad per row and run (14)."""
+    h = np.zeros((6, 6), np.float32)
+    h[1:4, 1:5] = 5.0
+    quads = heightfield_quads(h, west=None, south=None, corner=(0.0, 0.0), res=1.0)
+    flat = np.all(quads[:, :, 2] == quads[:, :1, 2], axis=1)
+    tops = quads[flat & (np.ptp(quads[:, :, 0], axis=1) > 0) & (np.ptp(quads[:, :, 1], axis=1) > 0)]
+    assert len(tops) == 5
+    sizes = sorted((float(np.ptp(q[:, 0])), float(np.ptp(q[:, 1])), float(q[0, 2])) for q in tops)
+    assert sizes == [(1, 4, 0), (2, 4, 0), (3, 4, 5), (6, 1, 0), (6, 1, 0)]
+    cx, cy = np.meshgrid(np.arange(6) + 0.5, np.arange(6) + 0.5, indexing="ij")
+    z = cast_down(quads, np.stack([cx.ravel(), cy.ravel()], -1))
+    np.testing.assert_allclose(z, h.ravel(), atol=1e-4)
+
+
 def test_render_same_pose_gives_true_labels(renderer, camera):
     pose = camera_pose(36, 36, 30)
     vmap = fused_map(renderer, camera, [pose])
