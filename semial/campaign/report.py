@@ -26,7 +26,7 @@ from semial.campaign.findings import Curves, clicks_to_reach, findings, mean_spr
 from semial.campaign.run_folder import RunFolder, RunFolderError
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
 
-__all__ = ["RunRecord", "load_run", "write_report"]
+__all__ = ["RunRecord", "is_report_file", "load_run", "write_report"]
 
 
 class RunRecord:
@@ -291,12 +291,36 @@ def _mix_table(runs: list[RunRecord]) -> list[str]:
     return lines
 
 
+def is_report_file(name: str) -> bool:
+    """Whether a file of this name is one :func:`write_report` makes (and replaces)."""
+    return name == "report.md" or (
+        name.endswith(".png") and name.startswith(("curves_vs_", "paths_"))
+    )
+
+
+def _install(tmp: Path, out: Path) -> None:
+    """Put the finished report folder ``tmp`` in place as ``out``. Over an existing report
+    the old report's own files not made again are deleted and the new ones renamed in one
+    by one, report.md last (a crash leaves old and new figures, never a lost file); every
+    other file of ``out`` stays where it is."""
+    if not out.is_dir() or not any(out.iterdir()):
+        replace_folder(tmp, out)
+        return
+    for old in out.iterdir():
+        if old.is_file() and is_report_file(old.name) and not (tmp / old.name).exists():
+            old.unlink()
+    for name in sorted((p.name for p in tmp.iterdir()), key=lambda n: n == "report.md"):
+        os.replace(tmp / name, out / name)
+    tmp.rmdir()
+
+
 def write_report(
     runs: list[str | os.PathLike], out: str | os.PathLike, force: bool = False
 ) -> Path:
     """Figures and ``report.md`` for the given run folders as the folder ``out``; returns
-    report.md. ``out`` must be missing, empty, or (with ``force``) a report folder, which is
-    then replaced as a whole."""
+    report.md. ``out`` must be missing, empty, or (with ``force``) a report folder, whose
+    report is then replaced: its own files (:func:`is_report_file`) go, anything else in
+    it (a page or notes put beside the report) stays."""
     records = [load_run(r) for r in runs]
     if not any(r.rows for r in records):
         raise RunFolderError("none of the runs has a finished mission yet; nothing to report")
@@ -338,7 +362,7 @@ def write_report(
         text = _markdown(agg, records)
         text += "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n"
         write_atomic(tmp / "report.md", text)
-        replace_folder(tmp, out)
+        _install(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -128,7 +128,10 @@ def campaign(
 def report(
     runs: Annotated[list[Path], typer.Argument(help="Run folders.")],
     out: Annotated[Path, typer.Option(help="Folder for the figures and report.md.")],
-    force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(help="Replace the report in an existing report folder (other files stay)."),
+    ] = False,
 ) -> None:
     """Learning curves, flown paths and a markdown table of one or more runs."""
     from semial.campaign.report import write_report

@@ -109,12 +109,18 @@ def test_the_report_folder_is_replaced_only_when_it_is_one(runs, tmp_path):
 
     out = tmp_path / "report"
     write_report(runs, out)
-    (out / "old-figure.png").write_bytes(b"from before")
+    (out / "paths_gone-seed0.png").write_bytes(b"an old report's figure of another run")
+    (out / "convergence.md").write_text("a page put beside the report")
+    (out / "notes").mkdir()
+    (out / "notes" / "a.txt").write_text("mine")
     with pytest.raises(OutputError, match="already holds a report folder; pass --force"):
         write_report(runs, out)
-    assert (out / "old-figure.png").exists()
     write_report(runs[:1], out, force=True)
-    assert not (out / "old-figure.png").exists()  # replaced as a whole
     assert "frontier / semi | 1 | 1 | 9.0" in (out / "report.md").read_text()
+    # The old report's own files not made again are gone; the user's files stay.
+    assert not (out / "paths_gone-seed0.png").exists()
+    assert (out / "curves_vs_images.png").stat().st_size > 1000
+    assert (out / "convergence.md").read_text() == "a page put beside the report"
+    assert (out / "notes" / "a.txt").read_text() == "mine"
     hidden = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert hidden == []  # no temporary or old folder left beside it
