@@ -21,7 +21,11 @@ triangle of a block lies within ``pad_m`` of its cell and z range (float32 verti
 float64 boundaries do). A ray meets a block when it passes through the block's padded box
 inside the grid's box; it enters that box at some distance, below which no triangle of the
 block can be hit (:func:`sim3d.routing.route`: short segments, most rays of a downward
-view, take the at most 2 x 2 cells of their xy extent, longer ones walk the cells).
+view, take the at most 2 x 2 cells of their xy extent, longer ones walk the cells). Rays
+of pinhole frames (``cast(rays, frame=(h, w))``) are first routed by 8 x 8 pixel blocks:
+a block whose four corner rays' segments lie inside one cell has every ray's segment
+there (:func:`sim3d.routing.frame_cells`), so its rays skip the per-ray test (36-100 % of
+a 400 x 400 nadir frame's rays on the 300 m town's 77 m units; ~3 ms of a ~25 ms cast).
 
 Casting, nearest first. Each ray is first cast against the scene it enters first; a ray
 whose hit lies no further than its next entry distance is done. The others are cast
@@ -51,7 +55,10 @@ import open3d as o3d
 
 from sim3d import routing
 
-__all__ = ["BlockCaster", "quad_triangles"]
+__all__ = ["FRAME_STEP", "BlockCaster", "quad_triangles"]
+
+FRAME_STEP = 8
+"""Pixels per side of the blocks a frame's rays are routed in at once (see ``route``)."""
 
 Loader = Callable[[int], tuple[np.ndarray, np.ndarray]]
 """block id -> (vertices (v, 3) float32 metres, triangles (m, 3) uint32) of that block."""
@@ -230,26 +237,43 @@ class BlockCaster:
             if self._scenes.pop(h, None) is not None:
                 del self._triangles[h], self._used[h]
 
-    def route(self, rays: np.ndarray, units: bool = False, zlo=None, zhi=None):
+    def route(
+        self,
+        rays: np.ndarray,
+        units: bool = False,
+        zlo=None,
+        zhi=None,
+        frame: tuple[int, int] | None = None,
+    ):
         """rays (n, 6) float32 -> (ray_start (n + 1,) int64, ids (pairs,) int64, entry
         distances (pairs,) float64): ray i meets blocks (``units``: units) ids[ray_start[i]:
-        ray_start[i + 1]]; ``zlo``, ``zhi`` replace the z ranges (e.g. to leave some out)."""
+        ray_start[i + 1]]; ``zlo``, ``zhi`` replace the z ranges (e.g. to leave some out).
+        ``frame`` (h, w): the rays are pinhole frames of h x w pixels, row-major; blocks of
+        pixels inside one cell are then routed at once (:func:`sim3d.routing.frame_cells`;
+        a ray's only pair may get entry distance 0)."""
         rays = np.ascontiguousarray(rays, np.float32).reshape(-1, 6)
         xb, yb = (self.ux, self.uy) if units else (self.xb, self.yb)
         if zlo is None:
             zlo, zhi = (self.uzlo, self.uzhi) if units else (self.zlo, self.zhi)
+        if frame is None:
+            inside = np.full(len(rays), -1, np.int64)
+        else:
+            h, w = frame
+            inside = routing.frame_cells(rays, h, w, FRAME_STEP, xb, yb, zlo, zhi, self.pad_m)
         cap = 2 * len(rays) + 64
         while True:
             ids, entry = np.empty(cap, np.int64), np.empty(cap)
             ray_start = np.empty(len(rays) + 1, np.int64)
-            m = routing.route(rays, xb, yb, zlo, zhi, self.pad_m, ids, entry, ray_start)
+            m = routing.route(rays, xb, yb, zlo, zhi, self.pad_m, inside, ids, entry, ray_start)
             if m >= 0:
                 return ray_start, ids[:m], entry[:m]
             cap *= 4  # long oblique rays cross many blocks
 
-    def cast(self, rays: np.ndarray) -> np.ndarray:
+    def cast(self, rays: np.ndarray, frame: tuple[int, int] | None = None) -> np.ndarray:
         """rays (n, 6) float32 (origin, direction) -> hit distances t (n,) float32 in
-        direction units, inf where a ray meets nothing."""
+        direction units, inf where a ray meets nothing. ``frame`` (h, w): the rays are
+        pinhole frames of h x w pixels, row-major (e.g. :func:`sim3d.render.pinhole_rays`),
+        which makes routing cheaper; the hits are the same."""
         rays = np.ascontiguousarray(rays, np.float32).reshape(-1, 6)
         n = len(rays)
         t = np.full(n, np.inf, np.float32)
@@ -257,7 +281,7 @@ class BlockCaster:
         while len(self._scenes) > 0.75 * self.max_scenes and self._split.any():
             units = np.flatnonzero(self._split)
             self._merge(int(units[np.argmin(self._changed[units])]))
-        ray_start, units, entry = self.route(rays, units=True)
+        ray_start, units, entry = self.route(rays, units=True, frame=frame)
         # Rays meeting split units: which of their blocks, and the holders of those.
         sub = np.flatnonzero(routing.meets(ray_start, units, self._split))
         sub_of_ray = np.full(n, -1, np.int64)

@@ -127,7 +127,7 @@ class Renderer:
         """(rays (P, H*W, 6) float32 origin + direction, depth (P, H, W) float32 with inf
         for misses)."""
         rays = pinhole_rays(poses, intrinsics)
-        depth = self.caster.cast(rays.reshape(-1, 6))
+        depth = self.caster.cast(rays.reshape(-1, 6), (intrinsics.height, intrinsics.width))
         return rays, depth.reshape(len(rays), intrinsics.height, intrinsics.width)
 
     def render(

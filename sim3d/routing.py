@@ -8,6 +8,7 @@ import numba
 import numpy as np
 
 __all__ = [
+    "frame_cells",
     "gather",
     "group",
     "holders",
@@ -58,13 +59,18 @@ def _meet(ox, oy, oz, dx, dy, dz, ix, iy, iz, x0, x1, y0, y1, z0, z1, t0, t1):
 
 
 @numba.njit(**_JIT)
-def route(rays, xb, yb, zlo, zhi, pad, pair_block, pair_t, ray_start):
+def route(rays, xb, yb, zlo, zhi, pad, inside, pair_block, pair_t, ray_start):
     """Blocks met by every ray -> the number of (ray, block) pairs m, -1 when the buffers
     are too short. Ray i's pairs are ``ray_start[i]:ray_start[i + 1]`` of pair_block (flat
     block ids bx * nby + by) and pair_t (entry distances).
 
     rays (n, 6) float32 (origin, direction); xb (nbx + 1,), yb (nby + 1,) float64 cell
-    boundaries; zlo, zhi (nbx * nby,) float64 block z ranges (zlo > zhi: empty block).
+    boundaries; zlo, zhi (nbx * nby,) float64 block z ranges (zlo > zhi: empty block);
+    inside (n,) int64: a cell whose interior holds the ray's whole segment in the grid's
+    z range (:func:`frame_cells`), or -1. Such a ray gets that block (unless it is empty)
+    with entry distance 0 and no test of its box: a ray that misses the box hits no
+    triangle of the block, and a ray's only pair needs no true entry distance (nothing is
+    ordered by it), so the hits are those of the full test.
     """
     nbx = len(xb) - 1
     nby = len(yb) - 1
@@ -83,6 +89,15 @@ def route(rays, xb, yb, zlo, zhi, pad, pair_block, pair_t, ray_start):
     m = 0
     for i in range(len(rays)):
         ray_start[i] = m
+        if inside[i] >= 0:
+            b = inside[i]
+            if zlo[b] <= zhi[b]:
+                if m == cap:
+                    return -1
+                pair_block[m] = b
+                pair_t[m] = 0.0
+                m += 1
+            continue
         ox, oy, oz = np.float64(rays[i, 0]), np.float64(rays[i, 1]), np.float64(rays[i, 2])
         dx, dy, dz = np.float64(rays[i, 3]), np.float64(rays[i, 4]), np.float64(rays[i, 5])
         ix = 1.0 / dx if dx != 0.0 else 0.0
@@ -204,6 +219,96 @@ def route(rays, xb, yb, zlo, zhi, pad, pair_block, pair_t, ray_start):
             ta = tb
     ray_start[len(rays)] = m
     return m
+
+
+@numba.njit(**_JIT)
+def _segment_cell(rays, i, xb, yb, gzlo, gzhi, pad):
+    """The cell whose interior (a pad inside its edges) holds ray i's segment within the
+    grid's padded box, or -1; -1 also when the ray does not point down (dz >= 0)."""
+    nbx = len(xb) - 1
+    nby = len(yb) - 1
+    ox, oy, oz = np.float64(rays[i, 0]), np.float64(rays[i, 1]), np.float64(rays[i, 2])
+    dx, dy, dz = np.float64(rays[i, 3]), np.float64(rays[i, 4]), np.float64(rays[i, 5])
+    if not dz < 0.0:
+        return -1
+    ix = 1.0 / dx if dx != 0.0 else 0.0
+    iy = 1.0 / dy if dy != 0.0 else 0.0
+    t0, t1 = _slab(ox, ix, dx, xb[0] - pad, xb[nbx] + pad, 0.0, np.inf)
+    t0, t1 = _slab(oy, iy, dy, yb[0] - pad, yb[nby] + pad, t0, t1)
+    t0, t1 = _slab(oz, 1.0 / dz, dz, gzlo - pad, gzhi + pad, t0, t1)
+    if not t0 <= t1 or not np.isfinite(t1):
+        return -1
+    xa, xz = ox + t0 * dx, ox + t1 * dx
+    ya, yz = oy + t0 * dy, oy + t1 * dy
+    lo_x, hi_x = min(xa, xz) - 2 * pad, max(xa, xz) + 2 * pad
+    lo_y, hi_y = min(ya, yz) - 2 * pad, max(ya, yz) + 2 * pad
+    cx = min(max(int((lo_x - xb[0]) * nbx / (xb[nbx] - xb[0])), 0), nbx - 1)
+    cy = min(max(int((lo_y - yb[0]) * nby / (yb[nby] - yb[0])), 0), nby - 1)
+    while cx > 0 and lo_x <= xb[cx]:
+        cx -= 1
+    while cx < nbx - 1 and lo_x >= xb[cx + 1]:
+        cx += 1
+    while cy > 0 and lo_y <= yb[cy]:
+        cy -= 1
+    while cy < nby - 1 and lo_y >= yb[cy + 1]:
+        cy += 1
+    if xb[cx] < lo_x and hi_x < xb[cx + 1] and yb[cy] < lo_y and hi_y < yb[cy + 1]:
+        return cx * nby + cy
+    return -1
+
+
+@numba.njit(**_JIT)
+def frame_cells(rays, h, w, step, xb, yb, zlo, zhi, pad):
+    """For rays (P * h * w, 6) of P pinhole frames of h x w pixels (row-major, one origin
+    per frame): per ray the cell whose interior holds its whole segment in the grid's z
+    range, found for step x step pixel blocks at once, or -1 (n,) int64. A block takes the
+    cell when its four corner rays point down and lie in that cell's interior a pad inside
+    its edges: the segment of any ray between them runs from the common origin (or the
+    plane z = top of the grid) down to the plane z = bottom, and on each plane its point
+    lies in the convex hull of the corners' points, so inside the cell too."""
+    n = len(rays)
+    out = np.full(n, -1, np.int64)
+    if h * w == 0 or n % (h * w) != 0:
+        return out
+    gzlo = np.inf
+    gzhi = -np.inf
+    for b in range(len(zlo)):
+        if zlo[b] <= zhi[b]:
+            gzlo = min(gzlo, zlo[b])
+            gzhi = max(gzhi, zhi[b])
+    if not gzlo <= gzhi:
+        return out
+    for p in range(n // (h * w)):
+        base = p * h * w
+        for v0 in range(0, h, step):
+            v1 = min(v0 + step, h) - 1
+            for u0 in range(0, w, step):
+                u1 = min(u0 + step, w) - 1
+                c = _segment_cell(rays, base + v0 * w + u0, xb, yb, gzlo, gzhi, pad)
+                if c < 0:
+                    continue
+                same = True
+                for corner in (base + v0 * w + u1, base + v1 * w + u0, base + v1 * w + u1):
+                    if _segment_cell(rays, corner, xb, yb, gzlo, gzhi, pad) != c:
+                        same = False
+                        break
+                    for a in range(3):
+                        if rays[corner, a] != rays[base + v0 * w + u0, a]:
+                            same = False
+                    if not same:
+                        break
+                if same:
+                    first = base + v0 * w + u0
+                    for v in range(v0, v1 + 1):
+                        for u in range(u0, u1 + 1):
+                            i = base + v * w + u
+                            if (
+                                rays[i, 0] == rays[first, 0]
+                                and rays[i, 1] == rays[first, 1]
+                                and rays[i, 2] == rays[first, 2]
+                            ):
+                                out[i] = c
+    return out
 
 
 @numba.njit(**_JIT)

@@ -301,7 +301,8 @@ class Surface:
         rays = pinhole_rays(poses, intrinsics)
         count, n = rays.shape[:2]
         self.update()
-        t = self.caster.cast(rays.reshape(-1, 6)).reshape(count, n)
+        frame = (intrinsics.height, intrinsics.width)
+        t = self.caster.cast(rays.reshape(-1, 6), frame).reshape(count, n)
         ids = self._hits_to_ids(rays.reshape(-1, 6), t.reshape(-1)).reshape(count, n)
         unknown = (ids < 0) & np.isfinite(t)
         return ids, unknown, t

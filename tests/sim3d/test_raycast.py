@@ -100,6 +100,40 @@ def test_blocks_give_the_hits_of_one_scene(kw):
         assert caster.num_triangles <= 400 + 9 * 32
 
 
+@pytest.mark.parametrize("unit", [1, 2])
+def test_frames_route_by_pixel_blocks_with_the_same_hits(unit):
+    """Pinhole frames (nadir, oblique, at the horizon, from low and from outside the grid,
+    non-square) cast with ``frame`` give the hits of one scene, and with large enough
+    units some rays of a high nadir frame are routed by their pixel block."""
+    from sim3d import routing
+    from sim3d.camera import Intrinsics, camera_pose
+    from sim3d.render import pinhole_rays
+
+    nbx, nby = 12, 10
+    terrain = Terrain(nbx, nby, seed=3)
+    caster = caster_of(terrain, nbx, nby, unit=unit)
+    scene = terrain.one_scene(nbx * nby)
+    cam = Intrinsics.from_fov(160, 120, 90.0)
+    poses = [
+        camera_pose(24, 20, 30),
+        camera_pose(10, 12, 9, yaw_deg=30, pitch_deg=20),
+        camera_pose(40, 30, 5, yaw_deg=200, pitch_deg=85),
+        camera_pose(-8, 20, 6, yaw_deg=-90, pitch_deg=60),
+        camera_pose(47.5, 39.5, 2, yaw_deg=45, pitch_deg=45),
+    ]
+    for pose in poses:
+        rays = pinhole_rays(pose[None], cam).reshape(-1, 6)
+        want = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        np.testing.assert_array_equal(caster.cast(rays, frame=(120, 160)), want)
+    # The terrain's 0-6 m relief against 4 or 8 m units: from 30 m, 8 x 8 pixel blocks
+    # fit one unit only near nadir, and with 8 m units only.
+    rays = pinhole_rays(poses[0][None], cam).reshape(-1, 6)
+    inside = routing.frame_cells(
+        rays, 120, 160, 8, caster.ux, caster.uy, caster.uzlo, caster.uzhi, caster.pad_m
+    )
+    assert 0.05 < (inside >= 0).mean() < 0.5 if unit == 2 else not (inside >= 0).any()
+
+
 def test_route_lists_the_blocks_a_ray_meets_in_order():
     """Two flat blocks side by side: at z 0.5 (x 0..4, range 0..1) and z 2.5 (x 4..8,
     range 2..3)."""
