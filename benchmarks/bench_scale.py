@@ -80,7 +80,7 @@ class _OneScene:
     def __init__(self, scene) -> None:
         self.scene = scene
 
-    def cast(self, rays: np.ndarray) -> np.ndarray:
+    def cast(self, rays: np.ndarray, frame: tuple[int, int] | None = None) -> np.ndarray:
         return self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
 
 
