@@ -59,6 +59,18 @@ def _meet(ox, oy, oz, dx, dy, dz, ix, iy, iz, x0, x1, y0, y1, z0, z1, t0, t1):
 
 
 @numba.njit(**_JIT)
+def _grid_zrange(zlo, zhi):
+    """The z range (lo, hi) of the non-empty blocks (inf, -inf when all are empty)."""
+    gzlo = np.inf
+    gzhi = -np.inf
+    for b in range(len(zlo)):
+        if zlo[b] <= zhi[b]:
+            gzlo = min(gzlo, zlo[b])
+            gzhi = max(gzhi, zhi[b])
+    return gzlo, gzhi
+
+
+@numba.njit(**_JIT)
 def route(rays, xb, yb, zlo, zhi, pad, inside, pair_block, pair_t, ray_start):
     """Blocks met by every ray -> the number of (ray, block) pairs m, -1 when the buffers
     are too short. Ray i's pairs are ``ray_start[i]:ray_start[i + 1]`` of pair_block (flat
@@ -76,12 +88,7 @@ def route(rays, xb, yb, zlo, zhi, pad, inside, pair_block, pair_t, ray_start):
     nby = len(yb) - 1
     nb = nbx * nby
     cap = len(pair_block)
-    gzlo = np.inf
-    gzhi = -np.inf
-    for b in range(nb):
-        if zlo[b] <= zhi[b]:
-            gzlo = min(gzlo, zlo[b])
-            gzhi = max(gzhi, zhi[b])
+    gzlo, gzhi = _grid_zrange(zlo, zhi)
     inv_x = nbx / (xb[nbx] - xb[0])
     inv_y = nby / (yb[nby] - yb[0])
     mark = np.full(nb, -1, np.int64)
@@ -242,19 +249,24 @@ def _segment_cell(rays, i, xb, yb, gzlo, gzhi, pad):
     ya, yz = oy + t0 * dy, oy + t1 * dy
     lo_x, hi_x = min(xa, xz) - 2 * pad, max(xa, xz) + 2 * pad
     lo_y, hi_y = min(ya, yz) - 2 * pad, max(ya, yz) + 2 * pad
-    cx = min(max(int((lo_x - xb[0]) * nbx / (xb[nbx] - xb[0])), 0), nbx - 1)
-    cy = min(max(int((lo_y - yb[0]) * nby / (yb[nby] - yb[0])), 0), nby - 1)
-    while cx > 0 and lo_x <= xb[cx]:
-        cx -= 1
-    while cx < nbx - 1 and lo_x >= xb[cx + 1]:
-        cx += 1
-    while cy > 0 and lo_y <= yb[cy]:
-        cy -= 1
-    while cy < nby - 1 and lo_y >= yb[cy + 1]:
-        cy += 1
+    cx = _cell(xb, nbx / (xb[nbx] - xb[0]), lo_x, 1.0, 0)
+    cy = _cell(yb, nby / (yb[nby] - yb[0]), lo_y, 1.0, 0)
     if xb[cx] < lo_x and hi_x < xb[cx + 1] and yb[cy] < lo_y and hi_y < yb[cy + 1]:
         return cx * nby + cy
     return -1
+
+
+@numba.njit(**_JIT)
+def _one_origin(rays, first, w, rows, cols):
+    """Whether the rays of a rows x cols pixel block (row length w, its first ray
+    ``first``) share one origin."""
+    for v in range(rows):
+        for u in range(cols):
+            i = first + v * w + u
+            for a in range(3):
+                if rays[i, a] != rays[first, a]:
+                    return False
+    return True
 
 
 @numba.njit(**_JIT)
@@ -262,20 +274,16 @@ def frame_cells(rays, h, w, step, xb, yb, zlo, zhi, pad):
     """For rays (P * h * w, 6) of P pinhole frames of h x w pixels (row-major, one origin
     per frame): per ray the cell whose interior holds its whole segment in the grid's z
     range, found for step x step pixel blocks at once, or -1 (n,) int64. A block takes the
-    cell when its four corner rays point down and lie in that cell's interior a pad inside
-    its edges: the segment of any ray between them runs from the common origin (or the
-    plane z = top of the grid) down to the plane z = bottom, and on each plane its point
-    lies in the convex hull of the corners' points, so inside the cell too."""
+    cell when its rays share one origin and its four corner rays point down and lie in that
+    cell's interior a pad inside its edges: the segment of any ray between them runs from
+    the common origin (or the plane z = top of the grid) down to the plane z = bottom, and
+    on each plane its point lies in the convex hull of the corners' points, so inside the
+    cell too."""
     n = len(rays)
     out = np.full(n, -1, np.int64)
     if h * w == 0 or n % (h * w) != 0:
         return out
-    gzlo = np.inf
-    gzhi = -np.inf
-    for b in range(len(zlo)):
-        if zlo[b] <= zhi[b]:
-            gzlo = min(gzlo, zlo[b])
-            gzhi = max(gzhi, zhi[b])
+    gzlo, gzhi = _grid_zrange(zlo, zhi)
     if not gzlo <= gzhi:
         return out
     for p in range(n // (h * w)):
@@ -284,30 +292,19 @@ def frame_cells(rays, h, w, step, xb, yb, zlo, zhi, pad):
             v1 = min(v0 + step, h) - 1
             for u0 in range(0, w, step):
                 u1 = min(u0 + step, w) - 1
-                c = _segment_cell(rays, base + v0 * w + u0, xb, yb, gzlo, gzhi, pad)
+                first = base + v0 * w + u0
+                if not _one_origin(rays, first, w, v1 - v0 + 1, u1 - u0 + 1):
+                    continue
+                c = _segment_cell(rays, first, xb, yb, gzlo, gzhi, pad)
                 if c < 0:
                     continue
-                same = True
-                for corner in (base + v0 * w + u1, base + v1 * w + u0, base + v1 * w + u1):
+                for corner in (first + u1 - u0, first + (v1 - v0) * w, base + v1 * w + u1):
                     if _segment_cell(rays, corner, xb, yb, gzlo, gzhi, pad) != c:
-                        same = False
+                        c = -1
                         break
-                    for a in range(3):
-                        if rays[corner, a] != rays[base + v0 * w + u0, a]:
-                            same = False
-                    if not same:
-                        break
-                if same:
-                    first = base + v0 * w + u0
+                if c >= 0:
                     for v in range(v0, v1 + 1):
-                        for u in range(u0, u1 + 1):
-                            i = base + v * w + u
-                            if (
-                                rays[i, 0] == rays[first, 0]
-                                and rays[i, 1] == rays[first, 1]
-                                and rays[i, 2] == rays[first, 2]
-                            ):
-                                out[i] = c
+                        out[base + v * w + u0 : base + v * w + u1 + 1] = c
     return out
 
 
@@ -378,11 +375,10 @@ def holders(
     holder) pairs: ray_start (n + 1,), holder (m,) int64, entry (m,) float64, pair_ray (m,)
     int64 (the ray of each pair), and per ray the pair of smallest entry distance (n,)
     int64 (-1: none) and the smallest entry distance of its other pairs (n,) float64 (inf:
-    none). A ray is cast
-    against a unit's merged scene (holder nb + unit) when the unit is not split, or when
-    its merged scene is still built and the ray meets none of its stale blocks; otherwise
-    against each block of the unit it meets (holder = block id). sub_of_ray (n,) maps a
-    ray to its row of the block pairs (-1: none)."""
+    none). A ray is cast against a unit's merged scene (holder nb + unit) when the unit is
+    not split, or when its merged scene is still built and the ray meets none of its stale
+    blocks; otherwise against each block of the unit it meets (holder = block id).
+    sub_of_ray (n,) maps a ray to its row of the block pairs (-1: none)."""
     n = len(u_start) - 1
     out_start = np.empty(n + 1, np.int64)
     cap = u_start[n] + b_start[len(b_start) - 1]
