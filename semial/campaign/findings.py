@@ -24,6 +24,13 @@ verdict, computed by rules stated here so that a reader can check them:
    gain of ``frontier / semi``. Reproduced when self gains at most 0.01 (or at most its
    seed spread) while semi gains more; partly when self gains less than semi; else not.
 
+Read beside the first finding, the curves at equal images (:func:`against_coverage`): for
+each other ``... / full`` group, per seed, coverage's mIoU at the same seed (the same start)
+interpolated linearly at the group's human images after each of its missions, and the
+group's own mIoU minus it; missions whose image count lies outside coverage's range at that
+seed are not compared (no extrapolation). Positive: the group's curve lies above
+coverage's, which is how the reference's figure shows the planners' advantage.
+
 Beyond the reference, one-click labels (:func:`clicks_to_reach`): for each ``P / clicks``
 group with a ``P / semi`` group of the same planner, the clicks and the human seconds at
 which its mIoU first reaches ``P / semi``'s final mean mIoU (linear between missions, per
@@ -39,11 +46,14 @@ import numpy as np
 __all__ = [
     "Curves",
     "EffortToReach",
+    "EqualImages",
+    "against_coverage",
     "Finding",
     "clicks_to_reach",
     "findings",
     "images_to_reach",
     "mean_spread",
+    "miou_at_images",
 ]
 
 MAP_BASED = ("local", "frontier", "optimisation", "sampling")
@@ -85,13 +95,22 @@ def images_to_reach(images: np.ndarray, miou: np.ndarray, level: float) -> float
     return float(x0 + (level - y0) / (y1 - y0) * (x1 - x0)) if y1 > y0 else float(x1)
 
 
+def miou_at_images(images: np.ndarray, miou: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The curve miou (M,) over increasing human images (M,) read linearly at the image
+    counts ``at`` (K,); NaN where a count lies outside the curve's first and last images."""
+    at = np.asarray(at, float)
+    values = np.interp(at, images, miou)
+    return np.where((at >= images[0]) & (at <= images[-1]), values, np.nan)
+
+
 def mean_spread(values: np.ndarray, fmt: str = ".3f") -> str:
-    """Mean ± standard deviation over the finite values ("-" when there are none)."""
+    """Mean ± standard deviation over the finite values ("-" when there are none); a sign
+    in ``fmt`` ("+.3f") applies to the mean only."""
     values = np.asarray(values, float)
     values = values[np.isfinite(values)]
     if not values.size:
         return "-"
-    return f"{values.mean():{fmt}} ± {values.std():{fmt}}"
+    return f"{values.mean():{fmt}} ± {values.std():{fmt.lstrip('+')}}"
 
 
 def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.ndarray]]:
@@ -185,6 +204,63 @@ def findings(groups: dict[str, Curves]) -> tuple[list[Finding], dict[str, np.nda
     human images (S,) each seed needed to reach coverage's final mIoU."""
     first, needed = _first_finding(groups)
     return [first, _second_finding(groups), _third_finding(groups)], needed
+
+
+@dataclass(frozen=True)
+class EqualImages:
+    """One ``... / full`` group against ``coverage / full`` at the same human images."""
+
+    group: str
+    seeds: np.ndarray
+    """(S,) seeds that both groups ran."""
+    final_images: np.ndarray
+    """(S,) the group's human images after its last mission."""
+    final_gap: np.ndarray
+    """(S,) its final mIoU minus coverage's at those images (NaN: outside coverage's range)."""
+    mean_gap: np.ndarray
+    """(S,) the same gap averaged over its missions inside coverage's range (NaN: none)."""
+    compared: np.ndarray
+    """(S,) how many of its missions were compared."""
+
+
+def against_coverage(groups: dict[str, Curves]) -> list[EqualImages]:
+    """Every ``... / full`` group's mIoU minus coverage's at equal human images, per shared
+    seed (see the module docstring); empty without ``coverage / full``."""
+    coverage = groups.get("coverage / full")
+    if coverage is None:
+        return []
+    row_of = {int(seed): i for i, seed in enumerate(coverage.seeds)}
+    out = []
+    for name, c in groups.items():
+        if not name.endswith("/ full") or name == "coverage / full":
+            continue
+        seeds, finals, final_gap, mean_gap, compared = [], [], [], [], []
+        for s, seed in enumerate(c.seeds):
+            if int(seed) not in row_of:
+                continue
+            r = row_of[int(seed)]
+            reference = miou_at_images(
+                coverage.human_images[r], coverage.miou[r], c.human_images[s]
+            )
+            gap = c.miou[s] - reference
+            inside = np.isfinite(gap)
+            seeds.append(int(seed))
+            finals.append(float(c.human_images[s, -1]))
+            final_gap.append(float(gap[-1]))
+            mean_gap.append(float(gap[inside].mean()) if inside.any() else float("nan"))
+            compared.append(int(inside.sum()))
+        if seeds:
+            out.append(
+                EqualImages(
+                    name,
+                    np.array(seeds),
+                    np.array(finals),
+                    np.array(final_gap),
+                    np.array(mean_gap),
+                    np.array(compared),
+                )
+            )
+    return out
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@ Runs that share planner and strategy form one group; their seeds are aggregated 
 as the mean with the spread (standard deviation, a band) of mIoU and accuracy, against the
 mean number of human-labelled images, of human-labelled pixels, of human seconds (the
 labelling cost model, ``labelling.cost``), and per mission. Tables: per group and mission;
-the human images each ``full`` group needs to reach the final mIoU of ``coverage / full``;
+the human images each ``full`` group needs to reach the final mIoU of ``coverage / full``,
+and its mIoU against coverage's at equal images (:func:`.findings.against_coverage`);
 the clicks and seconds each ``clicks`` group needs to reach the final mIoU of ``semi``
 (:func:`.findings.clicks_to_reach`); the three findings of the reference
 (:mod:`.findings`); per run, the steps each re-training took and the wall time; the class
@@ -22,7 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from semial.campaign.config import CampaignConfig
-from semial.campaign.findings import Curves, clicks_to_reach, findings, mean_spread
+from semial.campaign.findings import (
+    Curves,
+    against_coverage,
+    clicks_to_reach,
+    findings,
+    mean_spread,
+)
 from semial.campaign.run_folder import RunFolder, RunFolderError
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
 
@@ -208,11 +215,42 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
             reached = np.isfinite(images)
             text = f"{np.nanmean(images):.0f} ± {np.nanstd(images):.0f}" if reached.any() else "-"
             lines.append(f"| {name} | {text} | {int(reached.sum())}/{len(images)} |")
-    lines += ["", "## The reference's findings", "", "| claim | measured | verdict |"]
+    lines += _equal_images_table(against_coverage(curves))
+    lines += ["", "## The reference's findings", ""]
+    missions = {name: len(t["miou"]) for name, t in agg.items()}
+    if len(set(missions.values())) > 1:
+        # A partly finished sweep: "final" means a different mission in each group.
+        counts = ", ".join(f"{name} {n}" for name, n in missions.items())
+        lines += [f"Groups reach different missions ({counts}): their finals do not compare.", ""]
+    lines += ["| claim | measured | verdict |"]
     lines += ["| --- | --- | --- |"]
     lines += [f"| {f.claim} | {f.measured} | {f.verdict} |" for f in results]
     lines += _run_table(runs) + _mix_table(runs)
     return "\n".join(lines) + "\n"
+
+
+def _equal_images_table(rows) -> list[str]:
+    """Each ``full`` group's mIoU minus coverage's at the same human images and seed."""
+    if not rows:
+        return []
+    lines = [
+        "",
+        "## mIoU against coverage's at equal human images",
+        "",
+        "Coverage's curve at the same seed, read linearly at the planner's image counts"
+        " (missions outside coverage's range not compared); positive: above coverage.",
+        "",
+        "| planner / strategy | seeds | final images | gap at its final images |"
+        " gap over its missions (mean) | missions compared |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.group} | {len(r.seeds)} | {mean_spread(r.final_images, '.0f')} | "
+            f"{mean_spread(r.final_gap, '+.3f')} | {mean_spread(r.mean_gap, '+.3f')} | "
+            f"{', '.join(str(n) for n in r.compared)} |"
+        )
+    return lines
 
 
 def _clicks_table(efforts) -> list[str]:

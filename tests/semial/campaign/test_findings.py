@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from semial.campaign.findings import Curves, clicks_to_reach, findings, images_to_reach
+from semial.campaign.findings import (
+    Curves,
+    against_coverage,
+    clicks_to_reach,
+    findings,
+    images_to_reach,
+    miou_at_images,
+)
 
 
 def curves(images, miou, pixels=None):
@@ -106,3 +113,34 @@ def test_clicks_and_seconds_to_reach_semis_final_miou():
     assert effort.clicks[0] == pytest.approx(37.5) and np.isnan(effort.clicks[1])
     assert effort.seconds[0] == pytest.approx(90.0) and np.isnan(effort.seconds[1])
     assert clicks_to_reach({"frontier / clicks": clicks}) == []  # no semi to compare with
+
+
+def test_miou_at_images_reads_the_curve_inside_its_range_only():
+    images, miou = np.array([10.0, 30.0, 50.0]), np.array([0.2, 0.4, 0.5])
+    read = miou_at_images(images, miou, np.array([5.0, 10.0, 20.0, 40.0, 50.0, 60.0]))
+    assert np.isnan(read[0]) and np.isnan(read[-1])
+    assert read[1:5] == pytest.approx([0.2, 0.3, 0.45, 0.5])
+
+
+def test_against_coverage_compares_at_equal_images_and_the_same_seed():
+    coverage = Curves(
+        seeds=np.array([0, 1]),
+        human_images=np.array([[20.0, 40.0, 60.0], [20.0, 40.0, 60.0]]),
+        human_pixels=np.zeros((2, 3)),
+        miou=np.array([[0.3, 0.4, 0.5], [0.2, 0.3, 0.4]]),
+    )
+    frontier = Curves(
+        seeds=np.array([1, 2]),  # seed 2 has no coverage run: not compared
+        human_images=np.array([[10.0, 30.0, 50.0], [10.0, 30.0, 50.0]]),
+        human_pixels=np.zeros((2, 3)),
+        miou=np.array([[0.30, 0.35, 0.40], [0.9, 0.9, 0.9]]),
+    )
+    (row,) = against_coverage({"coverage / full": coverage, "frontier / full": frontier})
+    assert row.group == "frontier / full"
+    assert row.seeds.tolist() == [1]
+    assert row.final_images.tolist() == [50.0]
+    # seed 1's coverage at 30 images: 0.25, at 50: 0.35; 10 images lies before its range
+    assert row.final_gap == pytest.approx([0.40 - 0.35])
+    assert row.mean_gap == pytest.approx([((0.35 - 0.25) + (0.40 - 0.35)) / 2])
+    assert row.compared.tolist() == [2]
+    assert against_coverage({"frontier / full": frontier}) == []

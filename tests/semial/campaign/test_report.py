@@ -12,15 +12,20 @@ from sim3d.files import OutputError
 OLD_METRICS_COLUMNS = [c for c in METRICS_COLUMNS if c not in ("human_clicks", "human_seconds")]
 
 
-def make_run(root, planner="frontier", seed=0, rows=()):
+def make_run(root, planner="frontier", seed=0, rows=(), strategy="semi"):
     """A run folder with a real config.toml and a hand-written metrics.csv of ``rows``
     (mission, human_images, human_pixels, miou, accuracy, ece), in the columns of runs written
     before the labelling cost columns existed (the report reads both)."""
-    config = with_overrides(campaign_preset("smoke"), {"planner": planner, "seed": seed})
+    config = with_overrides(
+        campaign_preset("smoke"),
+        {"planner": planner, "seed": seed, "labelling": {"strategy": strategy}},
+    )
     RunFolder.open(root, config, resume=False, force=False)
     lines = [",".join(OLD_METRICS_COLUMNS)]
     for m, images, pixels, miou, acc, ece in rows:
-        lines.append(f"{m},{planner},semi,{seed},{images},{pixels},0,4,40,{miou},{acc},{ece},80.5")
+        lines.append(
+            f"{m},{planner},{strategy},{seed},{images},{pixels},0,4,40,{miou},{acc},{ece},80.5"
+        )
     (root / "metrics.csv").write_text("\n".join(lines) + "\n")
     return root
 
@@ -124,3 +129,38 @@ def test_the_report_folder_is_replaced_only_when_it_is_one(runs, tmp_path):
     assert (out / "notes" / "a.txt").read_text() == "mine"
     hidden = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert hidden == []  # no temporary or old folder left beside it
+
+
+def test_full_runs_are_compared_with_coverage_at_equal_images(tmp_path):
+    full = {"strategy": "full"}
+    runs = [
+        make_run(
+            tmp_path / "c0",
+            "coverage",
+            0,
+            [(0, 20, 8e5, 0.3, 0.5, 0), (1, 60, 2e6, 0.5, 0.6, 0)],
+            **full,
+        ),
+        make_run(
+            tmp_path / "f0",
+            "frontier",
+            0,
+            [(0, 10, 4e5, 0.3, 0.5, 0), (1, 40, 1e6, 0.5, 0.6, 0)],
+            **full,
+        ),
+    ]
+    lines = write_report(runs, tmp_path / "report").read_text().splitlines()
+    assert not any(line.startswith("Groups reach different missions") for line in lines)
+    # coverage's final 0.5 needs 60 of its images and 40 of frontier's
+    assert "| coverage / full | 60 ± 0 | 1/1 |" in lines
+    assert "| frontier / full | 40 ± 0 | 1/1 |" in lines
+    # at 40 images coverage has 0.4: frontier is 0.1 above; 10 images lie before its range
+    assert "| frontier / full | 1 | 40 ± 0 | +0.100 ± 0.000 | +0.100 ± 0.000 | 1 |" in lines
+
+    # a group that has run fewer missions makes the finals incomparable, and says so
+    runs.append(make_run(tmp_path / "l0", "local", 0, [(0, 30, 9e5, 0.2, 0.5, 0)], **full))
+    lines = write_report(runs, tmp_path / "report", force=True).read_text().splitlines()
+    assert (
+        "Groups reach different missions (coverage / full 2, frontier / full 2, local / full 1):"
+        " their finals do not compare." in lines
+    )
