@@ -212,9 +212,8 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
             "| --- | --- | --- |",
         ]
         for name, images in needed.items():
-            reached = np.isfinite(images)
-            text = f"{np.nanmean(images):.0f} ± {np.nanstd(images):.0f}" if reached.any() else "-"
-            lines.append(f"| {name} | {text} | {int(reached.sum())}/{len(images)} |")
+            reached = int(np.isfinite(images).sum())
+            lines.append(f"| {name} | {mean_spread(images, '.0f')} | {reached}/{len(images)} |")
     lines += _equal_images_table(against_coverage(curves))
     lines += ["", "## The reference's findings", ""]
     missions = {name: len(t["miou"]) for name, t in agg.items()}
