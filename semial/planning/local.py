@@ -7,11 +7,15 @@ western, southern and eastern parts of the footprint of a nadir camera with yaw 
 strip is scored by the information criterion over its own rays (one ``map.visible`` call:
 the strip is the top strip of the reduced camera yawed by 0, 90, 180 and 270 degrees, exact
 for a square image). The vehicle then moves ``step`` footprints towards the best border, at
-the fixed ``altitude_m`` (raised where the surface requires; goals are clipped to the
-scene); when that leg cannot be planned or does not fit the budget, the next best border is
-tried. Strips are scored with the training counts simulated for the images taken before
-the current one, and unknown space with the footprint discount of the goal against all
-images so far, so the planner does not turn back to where it came from.
+the fixed ``altitude_m`` (raised where the surface requires; goals are clipped so that
+their footprint stays inside the scene, as the reference's are); when that leg cannot be
+planned or does not fit the budget, or the vehicle already stands at that edge, the next
+best border is tried. The defaults are the reference's (``local_image``: 50 m steps and
+10 px edges of its 400 px image at 30 m, where its footprint is 60 m).
+
+Strips are scored with the training counts simulated for the images taken before the
+current one, and unknown space with the footprint discount of the goal against all images
+so far, so the planner does not turn back to where it came from.
 
 Cost of a step: four strip casts and one cast of the image taken, scored from the layers of
 the voxels they see; it does not depend on the size of the map.
@@ -31,7 +35,13 @@ from semial.planning.informative import InformativePlanner, lift_to_floor
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import Intrinsics, footprint_size
 
-__all__ = ["DIRECTIONS", "LocalConfig", "LocalPlanner", "border_intrinsics"]
+__all__ = [
+    "DIRECTIONS",
+    "LocalConfig",
+    "LocalPlanner",
+    "border_intrinsics",
+    "clip_to_footprint_inside",
+]
 
 DIRECTIONS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
 """Unit xy directions (4, 2) of the borders top, left, bottom, right (north, west, south,
@@ -50,6 +60,23 @@ def border_intrinsics(intrinsics: Intrinsics, rays: int, border: float) -> Intri
     )
 
 
+def clip_to_footprint_inside(
+    xy: np.ndarray, size_m: tuple[float, float], footprint_m: tuple[float, float]
+) -> np.ndarray:
+    """Positions ``xy`` (N, 2) metres moved the least so that a nadir footprint of
+    ``footprint_m`` (width, height) metres centred there lies inside the scene of
+    ``size_m`` (width, height) metres; along a side shorter than the footprint, its centre
+    -> (N, 2)."""
+    out = np.array(xy, np.float64).reshape(-1, 2)
+    for axis in range(2):
+        lo = 0.5 * footprint_m[axis]
+        hi = size_m[axis] - lo
+        if hi < lo:
+            lo = hi = 0.5 * size_m[axis]
+        out[:, axis] = np.clip(out[:, axis], lo, hi)
+    return out
+
+
 @dataclass(frozen=True)
 class LocalConfig:
     """Follow the image border of highest information at a fixed altitude."""
@@ -59,10 +86,11 @@ class LocalConfig:
 
     altitude_m: float = 30.0
     """Flight height above the datum, metres (raised where the surface requires)."""
-    step: float = 0.5
-    """Move per leg, as a share of the footprint along the chosen direction (0, 1]."""
-    border: float = 0.25
-    """Share of the image each border strip covers, (0, 0.5]."""
+    step: float = 5 / 6
+    """Move per leg, as a share of the footprint along the chosen direction (0, 1] (the
+    reference: 50 m of a 60 m footprint)."""
+    border: float = 0.025
+    """Share of the image each border strip covers, (0, 0.5] (the reference: 10 of 400 px)."""
     max_attempts: int = 4
     """Borders tried (legs planned) per step before the mission ends."""
     information: InformationConfig = field(default_factory=InformationConfig)
@@ -114,9 +142,8 @@ class LocalPlanner(InformativePlanner):
         goals = np.column_stack(
             [position[:2] + DIRECTIONS * reach[:, None], np.full(4, cfg.altitude_m)]
         )
-        w, h = ctx.size_m
-        goals[:, 0] = np.clip(goals[:, 0], 0.0, w)
-        goals[:, 1] = np.clip(goals[:, 1], 0.0, h)
+        at_goal = footprint_size(ctx.intrinsics, max(cfg.altitude_m - ctx.ground_z_m, 1.0))
+        goals[:, :2] = clip_to_footprint_inside(goals[:, :2], ctx.size_m, at_goal)
         unknown = self.model.unknown_after(goals[:, None], strips.unknown[:, None], self.memory)
         strips = type(strips)(strips.positions, strips.voxel_ids, unknown[:, 0])
         scores = self.model.score(strips)
