@@ -6,15 +6,22 @@ the mission), the model starts from the run's pre-trained checkpoint, and traini
 the campaign's own re-training config (seed, validation set, early stopping, one-cycle
 schedule planned for the budget), so the run's own budget reproduces its mIoU; ``--set``
 changes re-training keys of the run's config (e.g. ``retrain_schedule=plateau``). One torch
-thread; one JSON line per budget on stdout and appended to ``--out``.
+thread; one JSON line per budget and training seed on stdout and appended to ``--out``.
+
+Two questions besides the budget: ``--train-seed`` re-trains the same data with other
+training seeds (batch order, dropout: the noise of one re-training, without the planner's
+path changing), and ``--pool`` adds every human-labelled image of other ``full`` runs of the
+same world (seed, scene, mission settings) to the training set: where a model of this
+scale saturates on the scene (the headroom a planner can gain in).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/retrain_probe.py RUN MISSION STEPS... \
-        [--set KEY=VALUE ...] [--out probe.jsonl]
+        [--set KEY=VALUE ...] [--train-seed N ...] [--pool OTHER_RUN ...] [--out probe.jsonl]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 from dataclasses import replace
@@ -24,7 +31,7 @@ import numpy as np
 import torch
 
 from semial.campaign.campaign import _evaluate, _train_config
-from semial.campaign.config import with_overrides
+from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import training_set
 from semial.campaign.run_folder import RunFolder
@@ -47,12 +54,49 @@ def mission_training_set(run: RunFolder, mission: int) -> LabelledSet:
     return data
 
 
+def same_world(a: CampaignConfig, b: CampaignConfig) -> bool:
+    """Whether two runs' configs differ in nothing but the planner (and its options), so
+    that they flew the same scene from the same start with the same test and validation
+    views."""
+    return replace(b, planner=a.planner, planner_options=a.planner_options) == a
+
+
+def pooled_training_set(
+    run: RunFolder, mission: int, others: list[RunFolder]
+) -> tuple[LabelledSet, list[str]]:
+    """``mission_training_set`` of ``run`` plus the last mission's of every run in
+    ``others``; the names of the runs pooled. ``others`` must be ``full`` runs of the same
+    world as ``run``."""
+    samples = list(mission_training_set(run, mission))
+    for other in others:
+        if other.config.labelling.strategy != "full":
+            raise SystemExit(f"{other.root}: only full-strategy runs can be pooled")
+        if not same_world(run.config, other.config):
+            raise SystemExit(
+                f"{other.root}: another world than {run.root} (not only the planner differs)"
+            )
+        last = len(other.state()["missions"]) - 1
+        if last < 0:
+            raise SystemExit(f"{other.root}: no finished mission to pool")
+        samples += list(mission_training_set(other, last))
+    return LabelledSet(samples), [r.root.name for r in others]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path)
     parser.add_argument("mission", type=int)
     parser.add_argument("steps", type=int, nargs="+", help="re-training budgets to try")
     parser.add_argument("--set", action="append", default=[], help="config KEY=VALUE")
+    parser.add_argument(
+        "--train-seed",
+        type=int,
+        action="append",
+        help="training seed(s) to try (default: the campaign's, seed * 1000 + mission)",
+    )
+    parser.add_argument(
+        "--pool", type=Path, nargs="+", default=[], help="full runs of the same world to add"
+    )
     parser.add_argument("--out", type=Path, help="JSON-lines file to append to")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -61,26 +105,29 @@ def main() -> None:
     if config.labelling.strategy != "full":
         raise SystemExit(f"{args.run}: a full-strategy run is needed (pseudo labels are not kept)")
     row = run.state()["missions"][args.mission]
-    data = mission_training_set(run, args.mission)
-    if len(data) != row["train_images"]:
-        raise SystemExit(f"rebuilt {len(data)} training images, the run had {row['train_images']}")
+    own = mission_training_set(run, args.mission)
+    if len(own) != row["train_images"]:
+        raise SystemExit(f"rebuilt {len(own)} training images, the run had {row['train_images']}")
+    others = [RunFolder(p, RunFolder.stored_config(p)) for p in args.pool]
+    data, pooled = pooled_training_set(run, args.mission, others) if others else (own, [])
+    seeds = args.train_seed or [config.seed * 1000 + args.mission]
     world = World(config)
     m = config.mission
     base = config.pretrain.checkpoint(config.model, m.image_size, m.fov_deg, progress=False)
     k = world.scene.classes.num_classes
-    for steps in args.steps:
+    for steps, train_seed in itertools.product(args.steps, seeds):
         cfg = replace(config, retrain_steps=steps)
         model = load_checkpoint(base, num_classes=k, device="cpu").model
         start = time.perf_counter()
-        result = train(
-            model, data, world.validation, _train_config(cfg, config.seed * 1000 + args.mission)
-        )
+        result = train(model, data, world.validation, _train_config(cfg, train_seed))
         scores = _evaluate(cfg, world, model)
         out = dict(
             run=args.run.name,
             mission=args.mission,
             images=len(data),
+            pooled=pooled,
             budget=steps,
+            train_seed=train_seed,
             schedule=cfg.retrain_schedule,
             steps=result.steps,
             stopped_early=result.stopped_early,

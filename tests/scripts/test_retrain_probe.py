@@ -54,3 +54,38 @@ def test_a_semi_run_is_refused(full_run, tmp_path):
         [sys.executable, SCRIPT, str(semi), "0", "10"], capture_output=True, text=True, env=ENV
     )
     assert result.returncode != 0 and "a full-strategy run is needed" in result.stderr
+
+
+def test_other_training_seeds_and_pooled_runs(full_run, tmp_path):
+    run, config = full_run
+    other = tmp_path / "frontier"
+    run_campaign(with_overrides(config, {"planner": "frontier"}), other, progress=False)
+    out = tmp_path / "probe.jsonl"
+    cmd = [sys.executable, SCRIPT, str(run), "0", "10", "--out", str(out)]
+    seeds = ["--train-seed", "1", "--train-seed", "2"]
+    subprocess.run([*cmd, *seeds], check=True, capture_output=True, env=ENV, timeout=600)
+    subprocess.run([*cmd, "--pool", str(other)], check=True, capture_output=True, env=ENV)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    own = json.loads((run / "state.json").read_text())["missions"][0]["train_images"]
+    theirs = json.loads((other / "state.json").read_text())["missions"][0]["train_images"]
+    assert [(r["train_seed"], r["images"], r["pooled"]) for r in rows] == [
+        (1, own, []),
+        (2, own, []),
+        (config.seed * 1000, own + theirs, ["frontier"]),
+    ]
+
+
+def test_a_run_of_another_world_is_not_pooled(full_run, tmp_path):
+    run, _ = full_run
+    other = tmp_path / "seed7"
+    other.mkdir()
+    text = (run / "config.toml").read_text().replace("seed = 0", "seed = 7")
+    assert text != (run / "config.toml").read_text()
+    (other / "config.toml").write_text(text)
+    result = subprocess.run(
+        [sys.executable, SCRIPT, str(run), "0", "10", "--pool", str(other)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+    )
+    assert result.returncode != 0 and "another world" in result.stderr
