@@ -62,12 +62,12 @@ def same_world(a: CampaignConfig, b: CampaignConfig) -> bool:
 
 
 def pooled_training_set(
-    run: RunFolder, mission: int, others: list[RunFolder]
+    own: LabelledSet, run: RunFolder, others: list[RunFolder]
 ) -> tuple[LabelledSet, list[str]]:
-    """``mission_training_set`` of ``run`` plus the last mission's of every run in
-    ``others``; the names of the runs pooled. ``others`` must be ``full`` runs of the same
-    world as ``run``."""
-    samples = list(mission_training_set(run, mission))
+    """``own`` (a mission's training set of ``run``) plus the last mission's training set
+    of every run in ``others``; the names of the runs pooled. ``others`` must be ``full``
+    runs of the same world as ``run``."""
+    samples = list(own)
     for other in others:
         if other.config.labelling.strategy != "full":
             raise SystemExit(f"{other.root}: only full-strategy runs can be pooled")
@@ -109,7 +109,7 @@ def main() -> None:
     if len(own) != row["train_images"]:
         raise SystemExit(f"rebuilt {len(own)} training images, the run had {row['train_images']}")
     others = [RunFolder(p, RunFolder.stored_config(p)) for p in args.pool]
-    data, pooled = pooled_training_set(run, args.mission, others) if others else (own, [])
+    data, pooled = pooled_training_set(own, run, others)
     seeds = args.train_seed or [config.seed * 1000 + args.mission]
     world = World(config)
     m = config.mission
