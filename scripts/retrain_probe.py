@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.campaign import _evaluate, _train_config
+from semial.campaign.campaign import _evaluate, _train_config, mission_seed
 from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import training_set
@@ -61,12 +61,9 @@ def same_world(a: CampaignConfig, b: CampaignConfig) -> bool:
     return replace(b, planner=a.planner, planner_options=a.planner_options) == a
 
 
-def pooled_training_set(
-    own: LabelledSet, run: RunFolder, others: list[RunFolder]
-) -> tuple[LabelledSet, list[str]]:
+def pooled_training_set(own: LabelledSet, run: RunFolder, others: list[RunFolder]) -> LabelledSet:
     """``own`` (a mission's training set of ``run``) plus the last mission's training set
-    of every run in ``others``; the names of the runs pooled. ``others`` must be ``full``
-    runs of the same world as ``run``."""
+    of every run in ``others``, which must be ``full`` runs of the same world as ``run``."""
     samples = list(own)
     for other in others:
         if other.config.labelling.strategy != "full":
@@ -79,7 +76,7 @@ def pooled_training_set(
         if last < 0:
             raise SystemExit(f"{other.root}: no finished mission to pool")
         samples += list(mission_training_set(other, last))
-    return LabelledSet(samples), [r.root.name for r in others]
+    return LabelledSet(samples)
 
 
 def main() -> None:
@@ -109,8 +106,8 @@ def main() -> None:
     if len(own) != row["train_images"]:
         raise SystemExit(f"rebuilt {len(own)} training images, the run had {row['train_images']}")
     others = [RunFolder(p, RunFolder.stored_config(p)) for p in args.pool]
-    data, pooled = pooled_training_set(own, run, others)
-    seeds = args.train_seed or [config.seed * 1000 + args.mission]
+    data = pooled_training_set(own, run, others)
+    seeds = args.train_seed or [mission_seed(config, args.mission)]
     world = World(config)
     m = config.mission
     base = config.pretrain.checkpoint(config.model, m.image_size, m.fov_deg, progress=False)
@@ -125,7 +122,7 @@ def main() -> None:
             run=args.run.name,
             mission=args.mission,
             images=len(data),
-            pooled=pooled,
+            pooled=[p.name for p in args.pool],
             budget=steps,
             train_seed=train_seed,
             schedule=cfg.retrain_schedule,

@@ -81,6 +81,12 @@ def _planner(config: CampaignConfig, mission: int, world: World):
     ).build(world.ctx)
 
 
+def mission_seed(config: CampaignConfig, mission: int) -> int:
+    """The seed of mission ``mission``'s MC dropout and re-training (batch order, dropout),
+    distinct per mission and campaign seed."""
+    return config.seed * 1000 + mission
+
+
 def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
     """Re-training to convergence: at most ``retrain_steps`` steps, validated every
     ``validate_every`` steps, stopped after ``patience`` validations without improvement
@@ -236,7 +242,7 @@ def _run(
         t0 = time.perf_counter()
         rng = np.random.default_rng([config.seed, m])
         ctx = replace(world.ctx, map=vmap)
-        perceive = Perception(_predictor(config, model), seed=config.seed * 1000 + m)
+        perceive = Perception(_predictor(config, model), seed=mission_seed(config, m))
         with _bar(console) as bar:
             task = bar.add_task(
                 f"mission {m}: flying ({config.planner})", total=config.mission.budget_s
@@ -299,7 +305,7 @@ def _run(
             model,
             train_data,
             world.validation,
-            _train_config(config, config.seed * 1000 + m),
+            _train_config(config, mission_seed(config, m)),
             progress=progress,
         )
         train_time = time.perf_counter() - t_train
@@ -315,7 +321,7 @@ def _run(
             _refuse(
                 vmap,
                 store,
-                Perception(_predictor(config, model), seed=config.seed * 1000 + m),
+                Perception(_predictor(config, model), seed=mission_seed(config, m)),
                 world.intrinsics,
                 bar,
             )
