@@ -104,7 +104,7 @@ def export_run_html(
     mission's answered segments (``clicks/mission_XX``, coloured by the class answered; hide
     the map in the viewer's tree to see them alone). An existing ``html`` file is replaced
     only with ``force``."""
-    from semial.campaign.run_folder import RunFolder, RunFolderError
+    from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
     from sim3d.camera import Intrinsics, camera_pose
     from sim3d.files import check_output_file
 
@@ -113,6 +113,7 @@ def export_run_html(
     check_output_file(html, suffix=".html", kind="meshcat page", force=force)
     run = Path(run)
     config = RunFolder.stored_config(run)
+    RunFolder(run, config).state()  # a damaged state.json is refused before any work
     area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
     m = config.mission
     intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
@@ -123,8 +124,8 @@ def export_run_html(
         viewer.show_scene(area)
         viewer.set_view()
         for i, f in enumerate(paths):
-            with np.load(f) as data:
-                pts, wps = data["path"], data["waypoints"]
+            data = read_arrays(f)
+            pts, wps = data["path"], data["waypoints"]
             colour = MISSION_COLOURS[i % len(MISSION_COLOURS)]
             if len(pts) >= 2:
                 viewer.add_path(f"missions/{f.stem}", pts, colour, waypoint_size=1.0)
@@ -145,10 +146,10 @@ def _add_answers(viewer: SceneViewer, run: Path, vmap: VoxelMap, classes: ClassT
     """Each mission's answered segments (``clicks/mission_XX.npz``) as one point cloud; the
     final map holds every voxel id answered before (ids never change)."""
     from semial.campaign.clicks import Answers
+    from semial.campaign.run_folder import read_arrays
 
     for f in sorted((run / "clicks").glob("mission_*.npz")):
-        with np.load(f, allow_pickle=False) as data:
-            answers = Answers.from_arrays(dict(data))
+        answers = Answers.from_arrays(read_arrays(f))
         if len(answers):
             centres, colours = answered_points(
                 vmap, answers.voxel_ids, answers.voxel_classes(), classes

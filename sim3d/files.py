@@ -17,6 +17,7 @@ write through it.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import shutil
@@ -29,6 +30,9 @@ from typing import BinaryIO
 from sim3d.errors import UserError
 
 __all__ = [
+    "DiskFullError",
+    "FolderInUseError",
+    "FolderLock",
     "OutputError",
     "check_output_file",
     "check_output_folder",
@@ -43,6 +47,45 @@ class OutputError(UserError, ValueError):
     """An output path cannot be written as asked; the message says how to proceed."""
 
 
+class FolderInUseError(OutputError):
+    """Another live process holds the folder's lock."""
+
+
+class DiskFullError(UserError, OSError):
+    """A write ran out of space (or quota) on its file system; nothing half-written is left."""
+
+
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+_NEARLY_FULL_BYTES = 1 << 20
+"""A failed write with less than this free beside it ran out of space (torch.save reports a
+full disk as a RuntimeError without an errno)."""
+
+
+def _ran_out_of_space(err: BaseException, folder: Path) -> bool:
+    while err is not None:
+        if isinstance(err, OSError) and err.errno in _FULL:
+            return True
+        err = err.__cause__ or err.__context__
+    try:
+        return shutil.disk_usage(folder).free < _NEARLY_FULL_BYTES
+    except OSError:
+        return False
+
+
+def disk_full_error(folder: Path, what: str, written: int = 0) -> DiskFullError:
+    """The one-line error of a write into ``folder`` that found no space."""
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        free = 0
+    return DiskFullError(
+        f"no space left on the file system of {folder} while writing {what} ({written / 1e6:.1f} "
+        f"MB of it written, {free / 1e6:.1f} MB free there); free at least that much space and "
+        "run the command again (a campaign continues with --resume; nothing half-written was "
+        "kept)"
+    )
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -51,10 +94,17 @@ def _umask() -> int:
 
 def write_atomic(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO], None]) -> Path:
     """Write ``data`` (bytes, text, or a function that writes into a binary file object) to
-    ``path`` atomically, creating parent folders; returns the path."""
+    ``path`` atomically, creating parent folders; returns the path. A full file system is a
+    :class:`DiskFullError` (one line naming the folder and the space the file needed), and
+    the temporary file is removed, so the old file (if any) is still there."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        if err.errno in _FULL:
+            raise disk_full_error(path.parent, path.name) from None
+        raise
     try:
         with os.fdopen(fd, "wb") as f:
             if callable(data):
@@ -63,8 +113,12 @@ def write_atomic(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
                 f.write(data.encode() if isinstance(data, str) else data)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
+        full = isinstance(err, Exception) and _ran_out_of_space(err, path.parent)
+        written = Path(tmp).stat().st_size if full and Path(tmp).exists() else 0
         Path(tmp).unlink(missing_ok=True)
+        if full:
+            raise disk_full_error(path.parent, path.name, written) from None
         raise
     return path
 
@@ -151,3 +205,57 @@ def locked(path: str | os.PathLike) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
+
+
+class FolderLock:
+    """An exclusive lock on a folder itself (``flock`` on the directory), held by one writer.
+
+    The lock is the folder's own inode, so nothing is left beside or inside it; the kernel
+    releases it when the holder exits, however it dies, so a dead process's lock is taken
+    over by the next one without any clean-up. ``wait`` False refuses a folder another
+    process holds (:class:`FolderInUseError`); True blocks until it is free (a sweep's
+    trial waits for a stray worker of an earlier driver). Use as a context manager, or
+    :meth:`acquire` and :meth:`release`."""
+
+    def __init__(self, folder: str | os.PathLike, *, kind: str = "folder", wait: bool = False):
+        self.folder = Path(folder)
+        self.kind = kind
+        self.wait = wait
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> FolderLock:
+        """Take the lock of the existing folder; refuses (or waits) while another holds it."""
+        if self._fd is not None:
+            return self
+        fd = os.open(self.folder, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if self.wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            raise FolderInUseError(
+                f"{self.folder} is in use: another process is writing this {self.kind} right "
+                "now. Wait for it to finish (or stop it), then run the command again"
+            ) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def __del__(self) -> None:  # a lock that is dropped unreleased must not outlive it
+        self.release()

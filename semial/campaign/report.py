@@ -30,7 +30,7 @@ from semial.campaign.findings import (
     findings,
     mean_spread,
 )
-from semial.campaign.run_folder import RunFolder, RunFolderError
+from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
 
 __all__ = ["RunRecord", "is_report_file", "load_run", "write_report"]
@@ -162,8 +162,8 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     ax.imshow(area.rgb, extent=(0, sx, 0, sy))
     colours = plt.cm.plasma(np.linspace(0.1, 0.9, len(files)))
     for f, colour in zip(files, colours, strict=True):
-        with np.load(f) as data:
-            pts, wps = data["path"], data["waypoints"]
+        data = read_arrays(f)
+        pts, wps = data["path"], data["waypoints"]
         if len(pts):
             ax.plot(pts[:, 0], pts[:, 1], color=colour, lw=1.5, label=f.stem.replace("_", " "))
         if len(wps):

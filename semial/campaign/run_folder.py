@@ -2,7 +2,8 @@
 
 Layout::
 
-    config.toml            the whole config (plain data; ``threads`` resolved to a number)
+    config.toml            the whole config (plain data; ``threads`` resolved to a number,
+                           ``precision`` to float32 or bfloat16)
     state.json             completed missions' rows, the baseline, the sessions (the commit point)
     metrics.csv            one row per completed mission (regenerated from state.json); only
                            columns that the config and seed decide, so that two runs of one
@@ -18,6 +19,12 @@ atomically after all of the mission's files are written. On resume everything be
 later missions (a mission that was cut off) is removed and redone. Every start and resume
 is recorded in ``state.json["sessions"]`` (threads, device, library versions, the mission
 it started at), so a resumed run that changed device says so.
+
+One process at a time writes a run folder: :meth:`RunFolder.open` takes the folder's lock
+(:class:`sim3d.files.FolderLock`) before it changes anything and holds it until
+:meth:`RunFolder.close`; a second ``--resume`` of a folder in use is refused with a clear
+message (a sweep's trial waits instead), and the lock of a killed process is released by
+the kernel, so it never blocks a later resume.
 """
 
 from __future__ import annotations
@@ -32,13 +39,15 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from semial.campaign.config import CampaignConfig, resolve_threads
 from semial.config_io import ConfigError, load_toml, write_toml_atomic
+from semial.model.device import resolve_device, resolve_precision
 from sim3d.errors import UserError
-from sim3d.files import OutputError, check_output_folder, write_atomic
+from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
 
-__all__ = ["METRICS_COLUMNS", "TIMING_COLUMNS", "RunFolder", "RunFolderError"]
+__all__ = ["METRICS_COLUMNS", "TIMING_COLUMNS", "RunFolder", "RunFolderError", "read_arrays"]
 
 METRICS_COLUMNS = (
     "mission",
@@ -84,22 +93,48 @@ def _csv(columns: tuple[str, ...], rows: list[dict]) -> str:
 
 
 class RunFolder:
-    """A campaign's folder; see the module docstring."""
+    """A campaign's folder; see the module docstring. One made by :meth:`open` holds the
+    folder's lock until :meth:`close` (or the end of a ``with`` block); one made directly
+    only reads."""
 
-    def __init__(self, root: Path, config: CampaignConfig) -> None:
+    def __init__(self, root: Path, config: CampaignConfig, lock: FolderLock | None = None):
         self.root = root
         self.config = config
+        self._lock = lock
+
+    def close(self) -> None:
+        """Release the folder's lock (a no-op for a folder opened to read)."""
+        if self._lock is not None:
+            self._lock.release()
+
+    def __enter__(self) -> RunFolder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # --- opening --------------------------------------------------------------------------
     @classmethod
     def open(
-        cls, root: str | os.PathLike, config: CampaignConfig | None, resume: bool, force: bool
+        cls,
+        root: str | os.PathLike,
+        config: CampaignConfig | None,
+        resume: bool,
+        force: bool,
+        *,
+        wait: bool = False,
+        device: torch.device | None = None,
     ) -> RunFolder:
         """Create a new run folder, or resume one (``config`` None: take the stored one).
 
         Nothing is changed in an existing folder unless ``force`` (start over; only a run
         folder is ever replaced) or ``resume``. A new run's ``threads`` 0 is resolved to
-        this machine's cores and saved; a resumed run keeps its stored thread count."""
+        this machine's cores and its ``precision`` ``auto`` to what ``device`` (default: the
+        config's) computes natively, both saved; a resumed run keeps the stored ones.
+
+        The returned folder holds its lock (close it when done). A folder that another live
+        process holds is refused (:class:`sim3d.files.FolderInUseError`) before anything is
+        changed, or, with ``wait``, waited for."""
         root = Path(root)
         if resume and force:
             raise RunFolderError("--resume and --force contradict each other; pass one")
@@ -108,19 +143,58 @@ class RunFolder:
             if config is not None:
                 if config.threads == 0:
                     config = replace(config, threads=stored.threads)
+                if config.precision == "auto":
+                    config = replace(config, precision=stored.precision)
                 if config.to_dict() != stored.to_dict():
                     raise RunFolderError(
                         f"the options differ from the run's config.toml in {root}; resume "
                         "without changing them (or start a new run folder)"
                     )
-            run = cls(root, stored)
-            run.state()  # a damaged state.json is reported before anything is removed
-            run._drop_unfinished()
+            run = cls(root, stored, cls._lock_of(root, wait))
+            try:
+                run.state()  # a damaged state.json is reported before anything is removed
+                run._drop_unfinished()
+            except BaseException:
+                run.close()
+                raise
             return run
         if config is None:
             raise ConfigError("a new run needs a config")
+        exists = cls._check_new(root, force)
+        config = replace(
+            config,
+            threads=resolve_threads(config.threads),
+            precision=resolve_precision(config.precision, device or resolve_device(config.device)),
+        )
+        if exists:
+            # Renamed aside first, so that the old run is gone as a whole or not at all;
+            # never while another process is writing it.
+            with cls._lock_of(root, wait):
+                aside = root.with_name(f".{root.name}.old")
+                shutil.rmtree(aside, ignore_errors=True)
+                os.replace(root, aside)
+                shutil.rmtree(aside)
+        root.mkdir(parents=True, exist_ok=True)
+        lock = cls._lock_of(root, wait)
         try:
-            exists = check_output_folder(root, marker=MARKER, kind="semial run folder", force=force)
+            cls._check_new(root, force=False)  # another process may have begun it meanwhile
+            write_toml_atomic(root / MARKER, config.to_dict())
+            run = cls(root, config, lock)
+            run._write_state({"missions": [], "baseline": None, "sessions": []})
+        except BaseException:
+            lock.release()
+            raise
+        return run
+
+    @staticmethod
+    def _lock_of(root: Path, wait: bool) -> FolderLock:
+        return FolderLock(root, kind="run folder", wait=wait).acquire()
+
+    @staticmethod
+    def _check_new(root: Path, force: bool) -> bool:
+        """Whether ``root`` holds a run that ``force`` replaces; refuses anything else."""
+        try:
+            return check_output_folder(root, marker=MARKER, kind="semial run folder", force=force)
         except OutputError as err:
             if (root / MARKER).is_file():
                 raise RunFolderError(
@@ -128,18 +202,6 @@ class RunFolder:
                     "delete it and start over"
                 ) from None
             raise RunFolderError(str(err)) from None
-        config = replace(config, threads=resolve_threads(config.threads))
-        if exists:
-            # Renamed aside first, so that the old run is gone as a whole or not at all.
-            aside = root.with_name(f".{root.name}.old")
-            shutil.rmtree(aside, ignore_errors=True)
-            os.replace(root, aside)
-            shutil.rmtree(aside)
-        root.mkdir(parents=True, exist_ok=True)
-        write_toml_atomic(root / MARKER, config.to_dict())
-        run = cls(root, config)
-        run._write_state({"missions": [], "baseline": None, "sessions": []})
-        return run
 
     @staticmethod
     def stored_config(root: str | os.PathLike) -> CampaignConfig:
@@ -233,11 +295,17 @@ class RunFolder:
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays))
 
     def load_arrays(self, kind: str, mission: int) -> dict[str, np.ndarray]:
-        path = self.path(kind, mission, ".npz")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                return {k: data[k] for k in data.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-            raise RunFolderError(
-                f"{path} is damaged ({err}); the run cannot resume from it. Start over with --force"
-            ) from None
+        return read_arrays(self.path(kind, mission, ".npz"))
+
+
+def read_arrays(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the run folder's ``.npz`` file ``path``; a damaged or truncated file
+    (a crash can leave any file short) is a RunFolderError naming it."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        raise RunFolderError(
+            f"{path} is damaged ({err}); the run cannot be read from it. Restore the file, "
+            "or start over with --force"
+        ) from None

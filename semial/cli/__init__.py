@@ -8,6 +8,7 @@ its traceback.
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from typing import Annotated
@@ -74,6 +75,19 @@ def main() -> None:
         if _DEBUG["on"]:
             raise
         typer.secho(f"error: {err}", fg="red", err=True)
+        sys.exit(2)
+    except OSError as err:
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT) or _DEBUG["on"]:
+            raise
+        # A full disk outside semial's own writes (a library's file, a folder): still the
+        # user's to fix, and never half a file kept by write_atomic.
+        where = f" ({err.filename})" if err.filename else ""
+        typer.secho(
+            f"error: no space left on the device{where}; free some space and run the command "
+            "again (a campaign continues with --resume)",
+            fg="red",
+            err=True,
+        )
         sys.exit(2)
     except KeyboardInterrupt:
         typer.secho("interrupted; a campaign resumes with --resume", fg="yellow", err=True)

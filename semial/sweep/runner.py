@@ -21,8 +21,9 @@ Rules that make a sweep safe to kill and rerun:
 * pre-training and scene building run once per distinct key, in a prepare step before
   the trials (``semial.pretrain`` and ``sim3d.recipes`` also lock their cache entries, so
   two processes never build one entry twice);
-* each trial holds a lock on its folder, so a stray worker of an earlier driver can never
-  write into a trial that a new driver resumes.
+* each trial holds its run folder's lock (the folder itself, so no lock file is left), so
+  a stray worker of an earlier driver can never write into a trial that a new driver
+  resumes: the new one waits until the stray one has gone.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from rich.table import Table
 from semial.campaign.config import CampaignConfig
 from semial.config_io import to_plain, write_toml_atomic
 from semial.sweep.spec import SweepSpec
-from sim3d.files import OutputError, check_output_folder, locked, write_atomic
+from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
 
 __all__ = ["MARKER", "SweepResult", "TrialStatus", "run_sweep", "trial_status"]
 
@@ -109,13 +110,18 @@ def _prepare(config_data: dict) -> str:
     """Build (or find) the scenes and the pre-trained checkpoint a trial needs."""
     import torch
 
+    from semial.model.device import resolve_device, resolve_precision
     from sim3d.recipes import resolve_scene
 
     config = CampaignConfig.from_dict(config_data)
     torch.set_num_threads(config.threads)  # the checkpoint depends on it, as in the trial
     resolve_scene(config.scene)
     m = config.mission
-    return str(config.pretrain.checkpoint(config.model, m.image_size, m.fov_deg, progress=False))
+    precision = resolve_precision(config.precision, resolve_device(config.device))
+    path = config.pretrain.checkpoint(
+        config.model, m.image_size, m.fov_deg, progress=False, precision=precision
+    )
+    return str(path)
 
 
 def _run_trial(config_data: dict, folder: str) -> str:
@@ -123,17 +129,19 @@ def _run_trial(config_data: dict, folder: str) -> str:
     from semial.campaign import run_campaign
 
     root = Path(folder)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    with locked(root):
-        try:
-            config = CampaignConfig.from_dict(config_data)
+    root.mkdir(parents=True, exist_ok=True)
+    try:
+        config = CampaignConfig.from_dict(config_data)
+        # A stray worker of an earlier driver may still hold the folder: wait for it, then
+        # look again whether the run exists (it may have begun it).
+        with FolderLock(root, kind="run folder", wait=True):
             resume = (root / "config.toml").is_file()
-            run_campaign(config, root, resume=resume, progress=False)
-        except Exception as err:
-            if root.is_dir():
-                write_atomic(root / "error.txt", traceback.format_exc())
-            return f"{type(err).__name__}: {err}"
-        (root / "error.txt").unlink(missing_ok=True)
+        run_campaign(config, root, resume=resume, progress=False, wait=True)
+    except Exception as err:
+        if root.is_dir():
+            write_atomic(root / "error.txt", traceback.format_exc())
+        return f"{type(err).__name__}: {err}"
+    (root / "error.txt").unlink(missing_ok=True)
     return "done"
 
 
@@ -251,7 +259,22 @@ def run_sweep(
     write ``out/report``. Finished trials are skipped; returns every trial's status."""
     console = console or Console(stderr=True)
     out = Path(out).absolute()
-    _open_folder(spec, out, force)
+    # One driver per sweep folder: a second one (another terminal) is refused before it
+    # changes anything, also with --force; a killed driver's lock died with it.
+    lock = FolderLock(out, kind="sweep folder")
+    if out.is_dir():
+        lock.acquire()
+    try:
+        _open_folder(spec, out, force)
+        if force or not lock.held:  # a new folder (or one --force made anew): lock that one
+            lock.release()
+            lock.acquire()
+        return _run_trials(spec, out, console, address)
+    finally:
+        lock.release()
+
+
+def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | None) -> SweepResult:
     folders = {t.name: out / t.name for t in spec.trials}
     totals = {t.name: t.config.missions for t in spec.trials}
 
@@ -286,7 +309,8 @@ def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
         for t in todo:
             m = t.config.mission
             parts = [t.config.model, to_plain(t.config.pretrain), m.image_size, m.fov_deg]
-            key = json.dumps([*parts, t.config.scene, t.config.threads], sort_keys=True)
+            parts += [t.config.scene, t.config.threads, t.config.precision]
+            key = json.dumps(parts, sort_keys=True)
             keys.setdefault(key, t.config.to_dict())
         console.log(f"preparing {len(keys)} distinct scene and pre-training set(s)")
         for ref in [prepare.remote(data) for data in keys.values()]:

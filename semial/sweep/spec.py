@@ -24,9 +24,10 @@ order (variant name first), e.g. ``coverage-full-seed0``, and is one ordinary ru
 ``OUT/<name>``. Trials run in the order of the grid's combinations, each with every
 variant, so that a sweep cut short has all variants at its first seeds.
 
-Everything is checked when the spec is read: unknown spec keys, empty grids,
-and every trial's whole config (an unknown planner is refused here, before Ray starts or
-any folder is touched).
+Everything is checked when the spec is read: a missing preset, unknown spec keys, empty
+grids, a key both fixed and on the grid (the grid would win silently), variant names that
+could not name a folder, every trial's whole config and that its scenes exist (an unknown
+planner or scene folder is refused here, before Ray starts or any folder is touched).
 """
 
 from __future__ import annotations
@@ -84,7 +85,12 @@ def _label(key: str, value: Any) -> str:
     """The piece of a trial name for one grid value: strings as they are, other values
     after the key's last part (seed0, budget_s600)."""
     text = value if isinstance(value, str) else f"{key.split('.')[-1]}{value}"
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).strip("_") or "x"
+    # Never a path piece: no separators, no leading dot (no hidden folder, no "..").
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).lstrip("._").rstrip("_") or "x"
+
+
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+"""A variant name: it becomes part of a folder name."""
 
 
 def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
@@ -97,7 +103,12 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
             f"unknown key(s) {', '.join(unknown)} in {where}; the keys that exist are: "
             f"{', '.join(_TOP_KEYS)}"
         )
-    preset = data.get("preset", "quick")
+    if "preset" not in data:
+        raise ConfigError(
+            f'{where} names no preset; start it with e.g. preset = "quick" (the campaign '
+            "preset every trial starts from)"
+        )
+    preset = data["preset"]
     if not isinstance(preset, str):
         raise ConfigError(f"{where}: preset must be a preset name, got {preset!r}")
     base = campaign_preset(preset)
@@ -123,12 +134,20 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
         axes.append([(key, v) for v in values])
     if "threads" in _flatten(fixed) or "threads" in _flatten(grid):
         raise ConfigError(f"{where}: set cpus_per_trial instead of threads (they are the same)")
+    _refuse_overlap(where, "[set]", fixed, grid)
 
     for variant in variants:
         if not isinstance(variant, dict):
             raise ConfigError(f"{where}: each [[variants]] entry must be a table")
-        if len(variants) > 1 and not isinstance(variant.get("name"), str):
+        name = variant.get("name")
+        if len(variants) > 1 and not isinstance(name, str):
             raise ConfigError(f"{where}: with several [[variants]], each needs a name")
+        if "name" in variant and not (isinstance(name, str) and _NAME.fullmatch(name)):
+            raise ConfigError(
+                f"{where}: variant name {name!r} must be letters, digits, '.', '_' or '-', "
+                "starting with a letter or digit (it names the trials' folders)"
+            )
+        _refuse_overlap(where, f"variant {name or ''}".strip(), variant, grid)
     # Grid combinations outer, variants inner: a sweep cut short has every variant at its
     # first seeds rather than some variants at every seed.
     trials: list[Trial] = []
@@ -147,11 +166,39 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
                 config = _absolute_paths(with_overrides(base, overrides))
             except ConfigError as err:
                 raise ConfigError(f"{where}, trial {name}: {err}") from None
+            _check_scenes(f"{where}, trial {name}", config)
             if name in names:
                 raise ConfigError(f"{where}: two trials are both named {name!r}; rename a variant")
             names.add(name)
             trials.append(Trial(name, config))
     return SweepSpec(tuple(trials), cpus, float(gpus), data)
+
+
+def _refuse_overlap(where: str, table: str, fixed: dict, grid: dict) -> None:
+    """A key set in ``table`` and also a grid axis would be silently overridden: refuse."""
+    both = sorted((set(_flatten(fixed)) - {"name"}) & set(_flatten(grid)))
+    if both:
+        raise ConfigError(
+            f"{where}: {', '.join(both)} is set both in {table} and in [grid], and the grid "
+            "would win; keep it in one place"
+        )
+
+
+def _check_scenes(where: str, config: CampaignConfig) -> None:
+    """Every scene a trial names exists (a folder or recipe), checked before Ray starts."""
+    from sim3d.errors import UserError
+    from sim3d.recipes import check_scene
+
+    for key, spec in (
+        ("scene", config.scene),
+        ("pretrain.scene", config.pretrain.scene),
+        ("evaluation.scene", config.evaluation.scene),
+    ):
+        if spec is not None:
+            try:
+                check_scene(spec)
+            except UserError as err:
+                raise ConfigError(f"{where}: {key}: {err}") from None
 
 
 def _absolute_paths(config: CampaignConfig) -> CampaignConfig:

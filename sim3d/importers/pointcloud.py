@@ -125,6 +125,18 @@ def read_clouds(paths: Sequence[str | os.PathLike]) -> PointCloud:
     """Read LAS/LAZ files into one :class:`PointCloud` (colours scaled to 8 bits per file)."""
     import laspy
 
+    unreadable: tuple[type[BaseException], ...] = (
+        laspy.errors.LaspyException,
+        OSError,
+        ValueError,
+        EOFError,
+    )
+    try:  # a truncated or corrupt LAZ fails inside the decompressor
+        import lazrs
+
+        unreadable += (lazrs.LazrsError,)
+    except ImportError:
+        pass
     xyz, codes, rgb, has = [], [], [], []
     for p in paths:
         p = Path(p)
@@ -132,7 +144,7 @@ def read_clouds(paths: Sequence[str | os.PathLike]) -> PointCloud:
             raise SceneImportError(f"point cloud {p} does not exist; check the path")
         try:
             las = laspy.read(p)
-        except (laspy.errors.LaspyException, OSError, ValueError, EOFError) as err:
+        except unreadable as err:
             raise SceneImportError(
                 f"cannot read {p} as LAS/LAZ ({err}); check the file (LAZ needs lazrs)"
             ) from None

@@ -8,6 +8,8 @@ import pytest
 
 from sim3d.errors import UserError
 from sim3d.files import (
+    FolderInUseError,
+    FolderLock,
     OutputError,
     check_output_file,
     check_output_folder,
@@ -152,3 +154,38 @@ def test_lock_makes_a_second_holder_wait(tmp_path):
     assert events == ["first out", "second in", "second out"]
     assert (tmp_path / "cache" / "entry.lock").is_file()  # the lock file sits beside the entry
     assert not (tmp_path / "cache" / "entry").exists()  # the entry itself is not created
+
+
+def test_a_folder_lock_refuses_a_second_holder_and_leaves_nothing(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    with FolderLock(folder, kind="run folder") as lock:
+        assert lock.held
+        with pytest.raises(FolderInUseError, match=f"{folder} is in use: .* this run folder"):
+            FolderLock(folder, kind="run folder").acquire()
+    assert not lock.held
+    with FolderLock(folder):  # released: the next one takes it
+        pass
+    assert _names(tmp_path) == ["run"] and _names(folder) == []  # no lock file anywhere
+
+
+def test_a_waiting_folder_lock_gets_the_folder_once_it_is_free(tmp_path):
+    events = []
+
+    def wait_for_it():
+        with FolderLock(tmp_path, wait=True):
+            events.append("second in")
+
+    with FolderLock(tmp_path):
+        second = threading.Thread(target=wait_for_it)
+        second.start()
+        time.sleep(0.3)
+        events.append("first out")
+    second.join(5)
+    assert events == ["first out", "second in"]
+
+
+def test_a_dropped_folder_lock_is_released(tmp_path):
+    FolderLock(tmp_path).acquire()  # never released by hand: the object's end releases it
+    with FolderLock(tmp_path):
+        pass

@@ -20,7 +20,7 @@ def make_run(root, planner="frontier", seed=0, rows=(), strategy="semi"):
         campaign_preset("smoke"),
         {"planner": planner, "seed": seed, "labelling": {"strategy": strategy}},
     )
-    RunFolder.open(root, config, resume=False, force=False)
+    RunFolder.open(root, config, resume=False, force=False).close()
     lines = [",".join(OLD_METRICS_COLUMNS)]
     for m, images, pixels, miou, acc, ece in rows:
         lines.append(

@@ -2,6 +2,9 @@
 
 import json
 import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -10,6 +13,7 @@ from semial.campaign import RunFolder, RunFolderError, campaign_preset, with_ove
 from semial.campaign.frames import FrameStore
 from semial.campaign.run_folder import METRICS_COLUMNS
 from semial.config_io import load_toml
+from sim3d.files import FolderInUseError
 
 HEADER = ",".join(METRICS_COLUMNS)
 
@@ -50,7 +54,8 @@ def listing(folder):
 
 @pytest.fixture
 def run(tmp_path):
-    return RunFolder.open(tmp_path / "run", config(threads=1), resume=False, force=False)
+    with RunFolder.open(tmp_path / "run", config(threads=1), resume=False, force=False) as run:
+        yield run
 
 
 def test_a_new_run_folder_holds_the_config_and_an_empty_state(tmp_path):
@@ -119,6 +124,7 @@ def test_an_existing_run_is_left_alone_without_resume_or_force(run):
 def test_force_replaces_a_run_folder_as_a_whole(run, tmp_path):
     run.commit_mission(row(0))
     run.save_arrays("maps", 0, x=np.zeros(3))
+    run.close()
     new = RunFolder.open(run.root, config(threads=1, seed=4), resume=False, force=True)
     assert new.completed == 0 and new.config.seed == 4
     assert listing(run.root) == ["config.toml", "metrics.csv", "state.json", "timings.csv"]
@@ -143,10 +149,12 @@ def test_folders_that_are_not_runs_are_never_touched(tmp_path):
 
 def test_resume_takes_the_stored_config_and_refuses_changed_options(run):
     run.commit_mission(row(0))
-    assert RunFolder.open(run.root, None, resume=True, force=False).config == run.config
+    run.close()
+    with RunFolder.open(run.root, None, resume=True, force=False) as resumed:
+        assert resumed.config == run.config
     # threads 0 ("whatever this machine has") means: keep the stored count
-    same = RunFolder.open(run.root, config(threads=0), resume=True, force=False)
-    assert same.config.threads == 1
+    with RunFolder.open(run.root, config(threads=0), resume=True, force=False) as same:
+        assert same.config.threads == 1
     with pytest.raises(RunFolderError, match="the options differ from the run's config.toml"):
         RunFolder.open(run.root, config(threads=1, seed=3), resume=True, force=False)
     with pytest.raises(RunFolderError, match="the options differ"):
@@ -161,6 +169,7 @@ def test_resume_takes_the_stored_config_and_refuses_changed_options(run):
 def test_a_damaged_state_is_named_and_nothing_is_removed(run, text, reason):
     run.save_arrays("maps", 4, x=np.zeros(3))  # would be dropped by a resume
     (run.root / "state.json").write_text(text)
+    run.close()
     before = listing(run.root)
     with pytest.raises(RunFolderError, match=f"{run.root / 'state.json'} is damaged \\({reason}"):
         RunFolder.open(run.root, None, resume=True, force=False)
@@ -191,6 +200,7 @@ def test_resume_drops_what_a_cut_off_mission_left(run):
     (run.root / "maps" / ".mission_01.npz.k2j.tmp").write_bytes(b"half a map")
     (run.root / "frames" / "mission_00" / ".0001.npz.x7.tmp").write_bytes(b"half a frame")
     (run.root / ".state.json.q1w.tmp").write_text('{"missions": [')  # killed mid-commit
+    run.close()
 
     resumed = RunFolder.open(run.root, None, resume=True, force=False)
     assert resumed.completed == 1
@@ -220,3 +230,91 @@ def test_damaged_arrays_are_named(run):
     path.write_bytes(b"PK\x03\x04 not really a zip")
     with pytest.raises(RunFolderError, match=f"{path} is damaged.*--force"):
         run.load_arrays("paths", 0)
+
+
+# --- one writer at a time ---------------------------------------------------------------
+_HOLDER = """
+import sys, time
+from semial.campaign import RunFolder
+run = RunFolder.open(sys.argv[1], None, resume=True, force=False)
+print("holding", flush=True)
+time.sleep(float(sys.argv[2]))
+run.commit_mission({"mission": 1, "miou": 0.5})
+print("done", flush=True)
+"""
+
+
+def _hold(root, seconds: float) -> subprocess.Popen:
+    """A real second process that resumes ``root`` and holds it for ``seconds``."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(root), str(seconds)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout.readline().strip() == "holding"
+    return proc
+
+
+def test_a_folder_in_use_is_refused_before_anything_changes(run):
+    run.commit_mission(row(0))
+    run.save_arrays("maps", 3, x=np.zeros(3))  # a resume would drop it
+    before = listing(run.root)
+    for resume, force in ((True, False), (False, True)):
+        with pytest.raises(FolderInUseError, match=f"{run.root} is in use: another process"):
+            RunFolder.open(run.root, config(threads=1), resume=resume, force=force)
+    assert listing(run.root) == before and run.completed == 1
+    run.close()  # now free: a resume takes it
+    with RunFolder.open(run.root, None, resume=True, force=False) as resumed:
+        assert resumed.completed == 1
+
+
+def test_a_second_process_is_refused_and_a_killed_ones_lock_is_taken_over(run):
+    run.commit_mission(row(0))
+    run.close()
+    holder = _hold(run.root, 60)
+    try:
+        with pytest.raises(FolderInUseError, match="in use"):
+            RunFolder.open(run.root, None, resume=True, force=False)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    # the kernel dropped the dead holder's lock: nothing to clean up, and nothing left behind
+    with RunFolder.open(run.root, None, resume=True, force=False) as resumed:
+        assert resumed.completed == 1
+    assert not [p for p in run.root.parent.iterdir() if p.name != "run"]
+
+
+def test_waiting_opens_the_folder_once_its_holder_has_finished(run):
+    run.commit_mission(row(0))
+    run.close()
+    holder = _hold(run.root, 1.0)
+    with RunFolder.open(run.root, None, resume=True, force=False, wait=True) as resumed:
+        # the holder's commit landed before this process could look: nothing interleaved
+        assert holder.stdout.readline().strip() == "done"
+        assert resumed.completed == 2
+    assert holder.wait() == 0
+
+
+def test_two_new_runs_of_one_folder_cannot_both_begin(tmp_path):
+    with RunFolder.open(tmp_path / "run", config(threads=1), resume=False, force=False):
+        with pytest.raises(RunFolderError, match="exists; pass --resume"):
+            RunFolder.open(tmp_path / "run", config(threads=1), resume=False, force=False)
+
+
+def test_precision_auto_is_resolved_once_and_kept_on_resume(tmp_path, monkeypatch):
+    import semial.model.device as device
+
+    monkeypatch.setattr(device, "_cpu_flags", lambda: {"avx512f", "avx512_bf16"})
+    auto = with_overrides(config(threads=1), {"precision": "auto"})
+    with RunFolder.open(tmp_path / "run", auto, resume=False, force=False) as run:
+        assert run.config.precision == "bfloat16"
+    assert 'precision = "bfloat16"' in (tmp_path / "run" / "config.toml").read_text()
+    # resumed on a machine without bf16 instructions: the run keeps the arithmetic it began in
+    monkeypatch.setattr(device, "_cpu_flags", lambda: {"avx2"})
+    with RunFolder.open(tmp_path / "run", auto, resume=True, force=False) as resumed:
+        assert resumed.config.precision == "bfloat16"
+    fp32 = with_overrides(config(threads=1), {"precision": "float32"})
+    with pytest.raises(RunFolderError, match="the options differ"):
+        RunFolder.open(tmp_path / "run", fp32, resume=True, force=False)
+    with RunFolder.open(tmp_path / "new", auto, resume=False, force=False) as new:
+        assert new.config.precision == "float32"

@@ -2,6 +2,8 @@
 input as one line with exit code 2 before any work. (``campaign`` is run end to end in
 tests/semial/campaign/test_campaign.py and fuzzed in test_campaign_fuzz.py.)"""
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -95,6 +97,7 @@ def run(tmp_path_factory):
     row.update(human_pixels=1500, pseudo_pixels=300, train_images=4, train_steps=40)
     row.update(human_clicks=0, human_seconds=150.0)
     run.commit_mission(dict(row, miou=0.25, accuracy=0.5, ece=0.125, flight_time_s=88.0))
+    run.close()
     return root
 
 
@@ -158,8 +161,21 @@ def test_viz_refuses_bad_input(run, tmp_path):
         semial_cli("viz", tmp_path, "--html", tmp_path / "a.html"), "not a run folder"
     )
     empty = tmp_path / "empty"
-    RunFolder.open(empty, campaign_preset("smoke"), False, False)
+    RunFolder.open(empty, campaign_preset("smoke"), False, False).close()
     assert_user_error(
         semial_cli("viz", empty, "--html", tmp_path / "a.html"), "has no finished mission yet"
     )
     assert not (tmp_path / "a.html").exists()
+
+
+@pytest.mark.parametrize("damaged", ["paths/mission_00.npz", "state.json"])
+def test_report_and_viz_name_a_truncated_file_and_write_nothing(run, tmp_path, damaged):
+    """A machine crash can leave any file short: both commands name it in one line."""
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    path = copy / damaged
+    path.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    html, out = tmp_path / "a.html", tmp_path / "report"
+    assert_user_error(semial_cli("viz", copy, "--html", html), str(path), "damaged")
+    assert_user_error(semial_cli("report", copy, "--out", out), str(path), "damaged")
+    assert not html.exists() and not out.exists()

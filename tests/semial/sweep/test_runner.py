@@ -47,6 +47,8 @@ def test_a_2x2_grid_runs_every_trial_into_its_run_folder(grid_sweep):
     report = (out / "report" / "report.md").read_text()
     assert "| coverage / semi | 0 | 2 |" in report and "| frontier / semi | 0 | 2 |" in report
     assert (out / "sweep.toml").is_file()
+    leftovers = [p for p in out.rglob("*") if p.suffix in (".lock", ".tmp")]
+    assert not leftovers  # the trials' locks were their folders themselves
 
 
 def test_a_second_invocation_does_nothing(grid_sweep):
@@ -98,6 +100,20 @@ def test_trials_run_by_an_older_preset_are_refused(grid_sweep, monkeypatch):
     assert listing(out) == before
 
 
+def test_a_second_driver_of_a_sweep_folder_is_refused(grid_sweep):
+    import ray
+
+    from sim3d.files import FolderInUseError, FolderLock
+
+    out, _ = grid_sweep
+    before = listing(out)
+    with FolderLock(out):  # another driver (another terminal) runs this sweep
+        for force in (False, True):
+            with pytest.raises(FolderInUseError, match=f"{out} is in use: .* sweep folder"):
+                run_sweep(parse_spec(GRID), out, force=force)
+    assert listing(out) == before and not ray.is_initialized()
+
+
 def test_bad_specs_are_refused_before_ray_or_any_folder(tmp_path):
     import ray
 
@@ -106,6 +122,7 @@ def test_bad_specs_are_refused_before_ray_or_any_folder(tmp_path):
         ('preset = "smoke"\nsett = 1\n', "unknown key(s) sett"),
         ('preset = "smoke"\n[grid]\nseed = []\n', "grid.seed must be a non-empty list"),
         ('preset = "smoke"\n[grid]\nplanner = ["zigzag"]\n', "unknown planner 'zigzag'"),
+        ('preset = "smoke"\n[grid]\nscene = ["/nonexistent/dir"]\n', "no scene recipe"),
     ):
         (tmp_path / "spec.toml").write_text(text)
         result = runner.invoke(

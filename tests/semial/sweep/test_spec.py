@@ -77,13 +77,31 @@ def test_scene_folders_become_absolute(tmp_path, monkeypatch):
         ({"gpus_per_trial": "one"}, "gpus_per_trial must be a number >= 0"),
         ({"set": {"threads": 2}}, "set cpus_per_trial instead of threads"),
         ({"preset": "huge"}, "unknown preset 'huge'"),
+        ({"grid": {"scene": ["../.hidden"]}}, "trial hidden: scene: no scene recipe"),
         ({"variants": [{"planner": "coverage"}, {"planner": "frontier"}]}, "each needs a name"),
         ({"grid": {"seed": [1, 1]}}, "two trials are both named 'seed1'"),
+        # quiet acceptance, refused since: nothing silently chosen, overridden or escaping
+        ({"set": {"seed": 1}, "grid": {"seed": [0]}}, "seed is set both in \\[set\\] and in"),
+        (
+            {"variants": [{"name": "a", "seed": 2}], "grid": {"seed": [0]}},
+            "seed is set both in variant a and in",
+        ),
+        ({"variants": [{"name": ""}]}, "variant name '' must be letters"),
+        ({"variants": [{"name": "../../escape"}]}, "variant name '../../escape' must be"),
+        ({"set": {"scene": "/nonexistent/dir"}}, "trial trial: scene: no scene recipe"),
+        ({"grid": {"scene": ["/nonexistent/dir"]}}, "trial nonexistent_dir: scene: no scene"),
     ],
 )
 def test_bad_specs_are_refused_with_the_key(data, match):
+    if "presett" not in data:
+        data = {"preset": "smoke", **data}
     with pytest.raises(ConfigError, match=match):
         parse_spec(data)
+
+
+def test_an_empty_spec_runs_nothing_it_was_not_asked_for():
+    with pytest.raises(ConfigError, match="sweep spec names no preset; start it with e.g."):
+        parse_spec({})
 
 
 def test_load_spec_names_the_file(tmp_path):

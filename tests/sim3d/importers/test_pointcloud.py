@@ -193,6 +193,17 @@ def test_bad_files_get_clear_errors(tmp_path, coloured):
         PointCloudConfig(())
 
 
+@pytest.mark.parametrize("keep", [0.3, 0.6, 0.9])
+def test_a_truncated_laz_is_named_not_a_traceback(tmp_path, coloured, keep):
+    """A crash or a cut-off copy can leave a LAZ file short: the decompressor's error is
+    reported as the file's."""
+    data = coloured.read_bytes()
+    cut = tmp_path / "cut.laz"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(SceneImportError, match=r"cannot read .*cut.laz as LAS/LAZ"):
+        PointCloudConfig((cut,)).build()
+
+
 def test_auto_gsd_rounds_to_about_two_points_per_cell():
     assert auto_gsd(400_000, 10_000) == 0.25
     assert auto_gsd(480_000, 240_000) == 1.0
