@@ -14,8 +14,16 @@ path changing), and ``--pool`` adds every human-labelled image of other ``full``
 same world (seed, scene, mission settings) to the training set: where a model of this
 scale saturates on the scene (the headroom a planner can gain in).
 
+Cheaper re-training is probed with the same data: ``--set precision=bfloat16``,
+``--set retrain_frozen_blocks=7``, ``--warm-start`` (start from the run's model after the
+mission before, as ``retrain = "finetune"`` does, instead of the pre-trained one) and
+``--batch-size`` (a larger batch, the peak rate scaled by the square root of its factor).
+Every variant starts from the run's own pre-trained checkpoint (its stored config's), so
+only re-training differs.
+
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/retrain_probe.py RUN MISSION STEPS... \
-        [--set KEY=VALUE ...] [--train-seed N ...] [--pool OTHER_RUN ...] [--out probe.jsonl]
+        [--set KEY=VALUE ...] [--train-seed N ...] [--pool OTHER_RUN ...] [--warm-start]
+        [--batch-size N] [--label NAME] [--out probe.jsonl]
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from semial.campaign.run_folder import RunFolder
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
 from semial.model import load_checkpoint
+from semial.model.device import resolve_precision
 from semial.training import LabelledSet, train
 
 
@@ -94,11 +103,17 @@ def main() -> None:
     parser.add_argument(
         "--pool", type=Path, nargs="+", default=[], help="full runs of the same world to add"
     )
+    parser.add_argument(
+        "--warm-start", action="store_true", help="start from the model after mission - 1"
+    )
+    parser.add_argument("--batch-size", type=int, help="images per step (rate scaled)")
+    parser.add_argument("--label", default="", help="name of the variant, for the table")
     parser.add_argument("--out", type=Path, help="JSON-lines file to append to")
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = RunFolder(args.run, RunFolder.stored_config(args.run))
     config = with_overrides(run.config, parse_sets(args.set))
+    config = replace(config, precision=resolve_precision(config.precision, torch.device("cpu")))
     if config.labelling.strategy != "full":
         raise SystemExit(f"{args.run}: a full-strategy run is needed (pseudo labels are not kept)")
     row = run.state()["missions"][args.mission]
@@ -109,23 +124,44 @@ def main() -> None:
     data = pooled_training_set(own, run, others)
     seeds = args.train_seed or [mission_seed(config, args.mission)]
     world = World(config)
-    m = config.mission
-    base = config.pretrain.checkpoint(config.model, m.image_size, m.fov_deg, progress=False)
+    stored, m = run.config, run.config.mission
+    base = stored.pretrain.checkpoint(
+        stored.model, m.image_size, m.fov_deg, progress=False, precision=stored.precision
+    )
+    if args.warm_start:
+        if args.mission == 0:
+            raise SystemExit("--warm-start needs a mission before this one")
+        base = run.path("checkpoints", args.mission - 1, ".pt")
     k = world.scene.classes.num_classes
     for steps, train_seed in itertools.product(args.steps, seeds):
         cfg = replace(config, retrain_steps=steps)
         model = load_checkpoint(base, num_classes=k, device="cpu").model
+        train_config = _train_config(cfg, train_seed)
+        if args.batch_size:
+            factor = args.batch_size / train_config.batch_size
+            train_config = replace(
+                train_config,
+                batch_size=args.batch_size,
+                human_per_batch=round(train_config.human_per_batch * factor),
+                max_lr=train_config.max_lr * factor**0.5,
+            )
         start = time.perf_counter()
-        result = train(model, data, world.validation, _train_config(cfg, train_seed))
+        result = train(model, data, world.validation, train_config)
+        trained = time.perf_counter()
         scores = _evaluate(cfg, world, model)
         out = dict(
             run=args.run.name,
+            label=args.label,
             mission=args.mission,
             images=len(data),
             pooled=[p.name for p in args.pool],
             budget=steps,
             train_seed=train_seed,
             schedule=cfg.retrain_schedule,
+            precision=cfg.precision,
+            frozen_blocks=cfg.retrain_frozen_blocks,
+            warm_start=args.warm_start,
+            batch_size=train_config.batch_size,
             steps=result.steps,
             stopped_early=result.stopped_early,
             best_val_miou=round(result.best_val_miou, 4),
@@ -133,7 +169,8 @@ def main() -> None:
             accuracy=round(scores["accuracy"], 4),
             iou=[round(v, 3) for v in scores["iou"]],
             run_miou=row["miou"],
-            train_s=round(time.perf_counter() - start, 1),
+            train_s=round(trained - start, 1),
+            test_s=round(time.perf_counter() - trained, 1),
         )
         print(json.dumps(out), flush=True)
         if args.out:

@@ -27,7 +27,7 @@ from rich.console import Console
 from semial.config_io import STRICT, to_plain
 from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
-from semial.model.device import resolve_device
+from semial.model.device import autocast_of, resolve_device
 from semial.training import MODEL_PRESETS, LabelledSet, ModelPreset, Sample, train
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.files import check_output_file, locked
@@ -91,10 +91,11 @@ class PretrainConfig:
         out: str | os.PathLike | None = None,
         force: bool = False,
         device: torch.device | str = "cpu",
+        precision: str = "float32",
     ) -> Path:
         """The pre-trained checkpoint of these settings for ``model_preset`` and a mission
         camera of ``image_size`` px and ``fov_deg`` (cached; trained on first use, on
-        ``device``, or written to ``out``)."""
+        ``device`` in ``precision`` (float32 or bfloat16), or written to ``out``)."""
         return pretrained_checkpoint(
             model_preset,
             self,
@@ -104,6 +105,7 @@ class PretrainConfig:
             out=out,
             force=force,
             device=device,
+            precision=precision,
         )
 
 
@@ -230,17 +232,19 @@ def pretrained_checkpoint(
     out: str | os.PathLike | None = None,
     force: bool = False,
     device: torch.device | str = "cpu",
+    precision: str = "float32",
 ) -> Path:
     """The cached pre-trained checkpoint for these settings, trained on first use.
 
     Cached under ``cache_dir()/models``, keyed by the pre-training config, the mission
     camera, the model preset, the source scene's content hash (in place of its name or
-    path) and the code version (``CODE_VERSION`` and semial's version), so a changed scene
+    path), the precision it trains in (float32 or bfloat16, part of the training settings)
+    and the code version (``CODE_VERSION`` and semial's version), so a changed scene
     or upgraded code never reuses an old model, and a renamed or moved one does. Concurrent
     processes asking for one key wait for one build. With ``out`` the checkpoint is written
     there instead (an existing file only with ``force``)."""
     console = Console(stderr=True, quiet=not progress)
-    preset = MODEL_PRESETS[model_preset]
+    preset = MODEL_PRESETS[model_preset].with_autocast(autocast_of(precision))
     crop = min(config.crop_size, image_size)
     with console.status(f"source scene {config.scene!r}..."):
         world = resolve_scene(config.scene)

@@ -36,7 +36,7 @@ from semial.campaign.world import TEST_SEED, World
 from semial.mapping import VoxelMap, load_map, save_map
 from semial.metrics import IGNORE_INDEX, score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
-from semial.model.device import device_info, resolve_device
+from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
 from semial.training import MODEL_PRESETS, SOURCE_HUMAN, TrainConfig, train
@@ -59,7 +59,8 @@ class CampaignResult:
 def _predictor(config: CampaignConfig, model: ERFNet):
     preset = MODEL_PRESETS[config.model]
     # Images are rendered at the network's resolution, so no resizing on the way in.
-    return replace(preset.inference, input_size=None).build(model)
+    inference = replace(preset.inference, input_size=None, autocast=autocast_of(config.precision))
+    return inference.build(model)
 
 
 def _evaluate(config: CampaignConfig, world: World, model: ERFNet) -> dict:
@@ -90,7 +91,8 @@ def mission_seed(config: CampaignConfig, mission: int) -> int:
 def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
     """Re-training to convergence: at most ``retrain_steps`` steps, validated every
     ``validate_every`` steps, stopped after ``patience`` validations without improvement
-    (``plateau``: after the last of its learning-rate drops); the same for every strategy."""
+    (``plateau``: after the last of its learning-rate drops); the same for every strategy,
+    in the run's precision, with its frozen blocks."""
     preset = MODEL_PRESETS[config.model]
     return replace(
         preset.training,
@@ -100,6 +102,8 @@ def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
         schedule=config.retrain_schedule,
         class_weighting=config.class_weighting,
         image_size=None,
+        autocast=autocast_of(config.precision),
+        frozen_blocks=config.retrain_frozen_blocks,
         seed=seed,
     )
 
@@ -140,11 +144,13 @@ def _torch_threads(threads: int) -> Iterator[None]:
 
 
 def environment(device: torch.device) -> dict:
-    """What a run records about where it ran: threads, device, code and library versions."""
+    """What a run records about where it ran: threads, device (and whether it computes
+    bfloat16 natively), code and library versions."""
     return {
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "threads": torch.get_num_threads(),
         **device_info(device),
+        "native_bfloat16": native_bfloat16(device),
         **provenance(),
     }
 
@@ -170,22 +176,26 @@ def run_campaign(
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None = None,
     console: Console | None = None,
     device: str | None = None,
+    wait: bool = False,
 ) -> CampaignResult:
     """Run (or resume) a campaign into the run folder ``out``; returns its metrics rows.
 
     Bad input is refused before anything is written: the config is validated when built,
     the scene specs and the device (``device`` overrides the config's for this session, e.g.
     to resume on another machine; every session's device is recorded) are checked here,
-    and the run folder refuses a folder it must not change. Torch runs on the config's
-    thread count (restored afterwards)."""
+    and the run folder refuses a folder it must not change, or one that another process is
+    running (``wait``: wait for that process instead). Torch runs on the config's thread
+    count (restored afterwards)."""
     console = console or Console(stderr=True, quiet=not progress)
     stored = RunFolder.stored_config(out) if config is None else config
     for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
         if spec is not None:
             check_scene(spec)
     where = resolve_device(device or stored.device)
-    run = RunFolder.open(out, config, resume=resume, force=force)
-    with _torch_threads(run.config.threads):
+    with (
+        RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
+        _torch_threads(run.config.threads),
+    ):
         rows = _run(run, where, progress, on_waypoint, console)
     return CampaignResult(run.root, rows)
 
@@ -208,7 +218,12 @@ def _run(
     store = FrameStore(run.root / "frames")
     size = config.mission.image_size
     pretrained = config.pretrain.checkpoint(
-        config.model, size, config.mission.fov_deg, progress=progress, device=device
+        config.model,
+        size,
+        config.mission.fov_deg,
+        progress=progress,
+        device=device,
+        precision=config.precision,
     )
     strategy = config.labelling.strategy
     done = run.completed

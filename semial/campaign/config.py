@@ -57,8 +57,9 @@ Positive = Annotated[float, Field(gt=0.0)]
 class MissionConfig:
     """One flight."""
 
-    budget_s: Positive = 300.0
-    """Flight-time budget of each mission, seconds (> 0)."""
+    budget_s: Annotated[float, Field(gt=0.0, le=86_400.0)] = 300.0
+    """Flight-time budget of each mission, seconds (> 0, at most a day: a larger one would
+    overflow the flight-time sums rather than describe a real vehicle)."""
     altitude_m: Positive = 30.0
     """Flight altitude above the datum, metres (the reference's 30 m): every planner flies
     here unless ``altitude_choice``; inside the flight limits (``flight.min_altitude_m`` ..
@@ -240,6 +241,16 @@ class CampaignConfig:
     device: str = "auto"
     """Where the network runs: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda``
     or ``cuda:N``."""
+    precision: Literal["auto", "float32", "bfloat16"] = "float32"
+    """Arithmetic of the network in pre-training, re-training and MC inference: ``float32``,
+    ``bfloat16`` (convolutions under autocast; losses, softmax and MC sums in float32), or
+    ``auto``: bfloat16 where the device computes it natively (a CPU with AVX-512 BF16 or
+    AMX, a GPU that supports it), else float32; resolved when the run folder is created and
+    saved there, so a resume keeps it (``semial.model.device.resolve_precision``)."""
+    retrain_frozen_blocks: Annotated[int, Field(ge=0, le=16)] = 0
+    """Re-train with the first this many of the encoder's 16 blocks kept at their
+    pre-trained weights (``TrainConfig.frozen_blocks``); 0: everything is re-trained (the
+    reference)."""
     mission: MissionConfig = field(default_factory=MissionConfig)
     labelling: LabellingConfig = field(default_factory=LabellingConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)

@@ -19,6 +19,13 @@ the list of ops that alert; the bilinear resizes of inference never need a backw
 ``scripts/device_check.sh`` reports which warnings a real GPU step raised and whether two
 runs with one seed agreed bit for bit.
 
+Precision: a run asks for ``auto``, ``float32`` or ``bfloat16`` (``resolve_precision``);
+``auto`` is bfloat16 where the device computes it natively (a CPU with AVX-512 BF16 or
+AMX-BF16, a GPU that supports it) and float32 elsewhere. bfloat16 means convolutions under
+``torch.autocast`` (``autocast_context``) while losses, softmax and MC sums stay float32.
+On the CPU the network runs in channels-last memory format (``memory_format``): oneDNN's
+convolutions are faster on NHWC tensors in either precision.
+
 Nothing here probes a device at import time.
 """
 
@@ -37,6 +44,11 @@ from sim3d.errors import UserError
 
 __all__ = [
     "AUTOCAST_DTYPES",
+    "PRECISIONS",
+    "autocast_of",
+    "native_bfloat16",
+    "memory_format",
+    "resolve_precision",
     "DEVICE_CHOICES",
     "DeviceError",
     "autocast_context",
@@ -54,6 +66,9 @@ DEVICE_CHOICES = "auto, cpu, cuda or cuda:N (N = 0, 1, ...)"
 
 AUTOCAST_DTYPES: dict[str, torch.dtype] = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 """Autocast precisions by name; None (the default everywhere) means plain float32."""
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+"""What a run may ask for (``resolve_precision``)."""
 
 _CUDA_RE = re.compile(r"cuda(?::(\d+))?")
 
@@ -199,3 +214,55 @@ def device_info(device: torch.device) -> dict:
         "cuda": torch.version.cuda or "",
         "threads": torch.get_num_threads(),
     }
+
+
+def _cpu_flags() -> set[str]:
+    """This CPU's feature flags (Linux ``/proc/cpuinfo``; empty where it cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 in hardware: a CPU with AVX-512 BF16 or AMX-BF16
+    instructions (elsewhere torch emulates it, slower than float32), a CUDA GPU that
+    supports it."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(_cpu_flags() & {"avx512_bf16", "amx_bf16"})
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``float32`` or ``bfloat16`` for ``precision`` (one of ``PRECISIONS``) on ``device``:
+    ``auto`` is bfloat16 where ``native_bfloat16``, else float32."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision == "auto":
+        return "bfloat16" if native_bfloat16(device) else "float32"
+    return precision
+
+
+def autocast_of(precision: str) -> str | None:
+    """The ``autocast`` setting of a resolved precision (None for float32)."""
+    if precision not in ("float32", "bfloat16"):
+        raise ValueError(f"resolve the precision first (float32 or bfloat16), got {precision!r}")
+    return None if precision == "float32" else precision
+
+
+def memory_format(model: nn.Module, channels_last: bool) -> torch.memory_format:
+    """The memory format the network's inputs should have, after putting ``model`` in it:
+    channels-last when asked for and the model is on the CPU (oneDNN's NHWC convolutions),
+    else the contiguous NCHW layout. On the CPU the model's 4-D weights are put in that
+    format either way, so results depend on the setting only, not on what ran before; a
+    model already in it costs nothing, and its parameter objects are kept (an optimizer
+    holding them is unaffected). On CUDA the model is left as it is."""
+    if model_device(model).type != "cpu":
+        return torch.contiguous_format
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    model.to(memory_format=fmt)
+    return fmt

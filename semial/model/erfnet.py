@@ -254,7 +254,10 @@ def mc_dropout(model: nn.Module) -> Iterator[nn.Module]:
 
 
 def network_inputs(
-    rgb: np.ndarray, depth: np.ndarray | None = None, device: torch.device | str = "cpu"
+    rgb: np.ndarray,
+    depth: np.ndarray | None = None,
+    device: torch.device | str = "cpu",
+    memory_format: torch.memory_format = torch.contiguous_format,
 ) -> torch.Tensor:
     """Network inputs from images, on ``device``.
 
@@ -263,7 +266,8 @@ def network_inputs(
     C = 3 or 4 (normalisation happens inside ``ERFNet.forward``). The images cross to the
     device as they are (uint8 RGB is a quarter of the bytes of float32; pinned on CUDA) and
     are scaled and stacked there (on the CPU bit for bit what numpy's ``rgb / 255`` in
-    float32 gives).
+    float32 gives). ``memory_format``: the layout of the result (channels-last for a model
+    in that format, see ``semial.model.device.memory_format``); the values are the same.
     """
     rgb = np.asarray(rgb)
     if rgb.ndim == 3:
@@ -290,4 +294,4 @@ def network_inputs(
     x = x.permute(0, 3, 1, 2)
     if depth is not None:
         x = torch.cat([x, to_device(depth, dev)[:, None]], dim=1)
-    return x.contiguous()
+    return x.contiguous(memory_format=memory_format)

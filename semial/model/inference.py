@@ -7,7 +7,8 @@ O(batch_limit) activations plus O(N K H W) outputs, whatever T is.
 
 Everything runs on the model's device: the images cross to it once per call (uint8, pinned
 on CUDA), the sums stay there, and only the (N, H, W, K) results come back. With
-``autocast`` the network runs in bfloat16 / float16 while softmax and the sums stay float32.
+``autocast`` the network runs in bfloat16 / float16 while softmax and the sums stay float32;
+on the CPU it runs in channels-last memory format unless ``channels_last`` is False.
 
 Uncertainties are in nats: the predictive entropy H[mean_t p_t] (total uncertainty) and the
 mutual information H[mean_t p_t] - mean_t H[p_t] (epistemic, >= 0).
@@ -21,7 +22,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from semial.model.device import autocast_context, check_autocast, model_device, reproducible
+from semial.model.device import (
+    autocast_context,
+    check_autocast,
+    memory_format,
+    model_device,
+    reproducible,
+)
 from semial.model.erfnet import ERFNet, mc_dropout, network_inputs, seeded
 
 __all__ = [
@@ -48,6 +55,9 @@ class MCDropoutConfig:
     autocast: str | None = None
     """None: float32; "bfloat16" or "float16": the network's forward passes under
     ``torch.autocast`` to that precision (softmax and MC statistics stay float32)."""
+    channels_last: bool = True
+    """On the CPU, run the network in channels-last memory format (faster oneDNN kernels;
+    float sums differ from the NCHW layout's, so it is part of the config)."""
 
     def __post_init__(self) -> None:
         check_autocast(self.autocast)
@@ -113,6 +123,7 @@ def predict(
     batch_limit: int = MCDropoutConfig.batch_limit,
     input_size: int | None = MCDropoutConfig.input_size,
     autocast: str | None = MCDropoutConfig.autocast,
+    channels_last: bool = MCDropoutConfig.channels_last,
     seed: int = 0,
     device: str | torch.device | None = None,
 ) -> Prediction:
@@ -146,6 +157,7 @@ def predict(
                 f"the model is on {dev} but device={device!r}; call model.to(...) first"
             )
 
+    fmt = memory_format(model, channels_last)
     x = network_inputs(images, depth, dev)
     n, _, h0, w0 = x.shape
     if input_size is not None:
@@ -159,7 +171,7 @@ def predict(
         for start in range(0, order.numel(), batch_limit):
             idx = order[start : start + batch_limit]
             with autocast_context(dev, autocast):
-                logits = model(x[idx])
+                logits = model(x[idx].contiguous(memory_format=fmt))
             p = torch.softmax(logits.float(), dim=1)
             sum_probs.index_add_(0, idx, p)
             sum_entropy.index_add_(0, idx, entropy(p, 1))
@@ -198,5 +210,6 @@ class Predictor:
             batch_limit=self.config.batch_limit,
             input_size=self.config.input_size,
             autocast=self.config.autocast,
+            channels_last=self.config.channels_last,
             seed=seed,
         )

@@ -235,13 +235,16 @@ def augment(sample: Sample, rng: np.random.Generator) -> Sample:
 
 
 def collate(
-    samples: Sequence[Sample], device: str | torch.device = "cpu"
+    samples: Sequence[Sample],
+    device: str | torch.device = "cpu",
+    memory_format: torch.memory_format = torch.contiguous_format,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Samples of one size -> inputs (B, C, H, W) float32 raw (see ``network_inputs``),
     labels (B, H, W) int64 (255 = ignore), source (B, H, W) uint8, on ``device``.
 
     The batch crosses to the device in one copy per array, as uint8 where it can (pinned
-    on CUDA); scaling and the int64 labels are made there."""
+    on CUDA); scaling and the int64 labels are made there. ``memory_format``: the inputs'
+    layout (see ``network_inputs``)."""
     shapes = {s.shape for s in samples}
     if len(shapes) != 1:
         raise ValueError(
@@ -251,7 +254,7 @@ def collate(
     dev = torch.device(device)
     rgb = np.stack([s.rgb for s in samples])
     depth = None if samples[0].depth is None else np.stack([s.depth for s in samples])
-    x = network_inputs(rgb, depth, dev)
+    x = network_inputs(rgb, depth, dev, memory_format)
     labels = to_device(np.stack([s.labels for s in samples]), dev).long()
     source = to_device(np.stack([s.source for s in samples]), dev)
     return x, labels, source

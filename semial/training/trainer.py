@@ -16,7 +16,13 @@ Training and evaluation run on the model's device: each batch crosses to it in o
 (see ``collate``), and the loop does not wait for the device between steps (losses are
 read once per epoch), so the next batch is prepared on the CPU while the GPU works. With
 ``TrainConfig.autocast`` the forward pass runs in bfloat16 / float16 (float16 with
-gradient scaling); the loss is always computed in float32.
+gradient scaling); the loss is always computed in float32. On the CPU the network trains in
+channels-last memory format (``TrainConfig.channels_last``). The validation images cross to
+the device once per ``train`` call, not once per validation.
+
+``TrainConfig.frozen_blocks`` keeps the first encoder blocks as they are (a fixed feature
+extractor: no gradient, no weight decay, batch-norm statistics unchanged); the backward
+pass then stops at the first trained block.
 """
 
 from __future__ import annotations
@@ -29,9 +35,16 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from torch import nn
 
 from semial.metrics import IGNORE_INDEX, confusion_matrix, mean_iou
-from semial.model.device import autocast_context, check_autocast, model_device, reproducible
+from semial.model.device import (
+    autocast_context,
+    check_autocast,
+    memory_format,
+    model_device,
+    reproducible,
+)
 from semial.model.erfnet import ERFNet, network_inputs, seeded
 from semial.training.dataset import SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, augment, collate
 
@@ -42,6 +55,7 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "evaluate",
+    "evaluation_batches",
     "train",
     "train_step",
     "class_weights",
@@ -115,9 +129,19 @@ class TrainConfig:
     autocast: str | None = None
     """None: float32; "bfloat16" or "float16": forward passes (training and validation)
     under ``torch.autocast`` to that precision, float16 with gradient scaling."""
+    channels_last: bool = True
+    """On the CPU, train (and validate) in channels-last memory format: faster oneDNN
+    kernels, other float sums than the NCHW layout's."""
+    frozen_blocks: int = 0
+    """Keep the first this many of the encoder's 16 blocks fixed (2 downsamplers, 5 blocks
+    at 1/4 resolution, a downsampler, 8 dilated blocks at 1/8): no gradient, no weight
+    decay, batch norm on its running statistics (dropout in them is off while training). 0
+    trains everything (the reference); 7 keeps the stages at 1/2 and 1/4 resolution."""
 
     def __post_init__(self) -> None:
         check_autocast(self.autocast)
+        if not 0 <= self.frozen_blocks <= 16:
+            raise ValueError(f"frozen_blocks must be in 0..16, got {self.frozen_blocks}")
         if self.epochs < 1 or self.batch_size < 1 or self.patience < 1:
             raise ValueError("epochs, batch_size and patience must be >= 1")
         if not 0 <= self.human_per_batch <= self.batch_size:
@@ -318,31 +342,60 @@ def train_step(
     return loss.detach()
 
 
+def evaluation_batches(
+    data: LabelledSet,
+    device: torch.device,
+    batch_size: int = 8,
+    fmt: torch.memory_format = torch.contiguous_format,
+) -> list[tuple[torch.Tensor, np.ndarray]]:
+    """``data`` as network inputs on ``device`` (in memory format ``fmt``) with their host
+    labels, ``batch_size`` images a batch: what ``evaluate`` feeds the network, made once."""
+    batches = []
+    for start in range(0, len(data), batch_size):
+        chunk = [data[i] for i in range(start, min(start + batch_size, len(data)))]
+        depth = None if chunk[0].depth is None else np.stack([s.depth for s in chunk])
+        x = network_inputs(np.stack([s.rgb for s in chunk]), depth, device, fmt)
+        batches.append((x, np.stack([s.labels for s in chunk])))
+    return batches
+
+
 def evaluate(
-    model: ERFNet, data: LabelledSet, batch_size: int = 8, autocast: str | None = None
+    model: ERFNet,
+    data: LabelledSet | list[tuple[torch.Tensor, np.ndarray]],
+    batch_size: int = 8,
+    autocast: str | None = None,
+    channels_last: bool = True,
 ) -> np.ndarray:
     """Confusion matrix (K, K) int64 of the deterministic prediction (eval mode, no dropout)
-    of every labelled pixel of ``data``, on the model's device (images go there in batches,
-    predicted ids come back as uint8, labels never leave the host); the model's train/eval
-    mode is restored."""
+    of every labelled pixel of ``data`` (a set, or its ``evaluation_batches``), on the
+    model's device (images go there in batches, predicted ids come back as uint8, labels
+    never leave the host); the model's train/eval mode is restored."""
     k = model.num_classes
     dev = model_device(model)
+    fmt = memory_format(model, channels_last)
+    if isinstance(data, LabelledSet):
+        data = evaluation_batches(data, dev, batch_size, fmt)
     conf = np.zeros((k, k), np.int64)
     was_training = model.training
     model.eval()
     try:
         with torch.inference_mode(), reproducible(dev):
-            for start in range(0, len(data), batch_size):
-                chunk = [data[i] for i in range(start, min(start + batch_size, len(data)))]
-                depth = None if chunk[0].depth is None else np.stack([s.depth for s in chunk])
-                x = network_inputs(np.stack([s.rgb for s in chunk]), depth, dev)
+            for x, labels in data:
                 with autocast_context(dev, autocast):
                     pred = model(x).argmax(1).to(torch.uint8)
-                labels = np.stack([s.labels for s in chunk])
                 conf += confusion_matrix(labels, pred.cpu().numpy(), k)
     finally:
         model.train(was_training)
     return conf
+
+
+def _freeze(model: ERFNet, blocks: int) -> list[nn.Module]:
+    """Stop gradients into the first ``blocks`` encoder blocks; returns them (to keep in
+    eval mode while training)."""
+    frozen = list(model.encoder[:blocks])
+    for module in frozen:
+        module.requires_grad_(False)
+    return frozen
 
 
 def train(
@@ -379,6 +432,12 @@ def train(
         val_set = val_set.resized(size)
         if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
             raise ValueError("the validation set has no labelled pixel; pass val_set=None")
+    fmt = memory_format(model, config.channels_last)
+    val_batches = None
+    if val_set is not None:
+        val_batches = evaluation_batches(val_set, dev, config.batch_size, fmt)
+    frozen = _freeze(model, config.frozen_blocks)
+    trained = [p for p in model.parameters() if p.requires_grad]
 
     steps_per_epoch = config.steps_per_epoch or math.ceil(n_images / config.batch_size)
     total_steps = config.epochs * steps_per_epoch
@@ -389,7 +448,7 @@ def train(
     )
     drops = 0  # plateau: learning-rate drops so far
     if config.schedule == "one_cycle":
-        optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=weight_decay)
+        optimizer = torch.optim.AdamW(trained, lr=config.lr, weight_decay=weight_decay)
         scheduler = torch.optim.lr_scheduler.OneCycleLR(
             optimizer,
             max_lr=config.max_lr,
@@ -400,9 +459,7 @@ def train(
         )
         warmup_epochs = math.ceil(config.pct_start * config.epochs)
     else:
-        optimizer = torch.optim.AdamW(
-            model.parameters(), lr=config.max_lr, weight_decay=weight_decay
-        )
+        optimizer = torch.optim.AdamW(trained, lr=config.max_lr, weight_decay=weight_decay)
         start = config.lr / config.max_lr
 
         def plateau_scale(step: int) -> float:
@@ -432,6 +489,8 @@ def train(
         task = bar.add_task("training", total=total_steps)
         for epoch in range(config.epochs):
             model.train()
+            for module in frozen:
+                module.eval()
             losses: list[torch.Tensor] = []
             for _ in range(steps_per_epoch):
                 batch = [train_set[int(i)] for i in sampler.next()]
@@ -439,7 +498,7 @@ def train(
                     batch = [augment(s, rng) for s in batch]
                 lrs.append(optimizer.param_groups[0]["lr"])
                 losses.append(
-                    train_step(model, optimizer, collate(batch, dev), config, scaler, weights)
+                    train_step(model, optimizer, collate(batch, dev, fmt), config, scaler, weights)
                 )
                 scheduler.step()
                 bar.advance(task)
@@ -453,7 +512,10 @@ def train(
             mean_loss = float(values.mean())
             miou = float("nan")
             if val_set is not None:
-                miou = mean_iou(evaluate(model, val_set, config.batch_size, config.autocast))
+                conf = evaluate(
+                    model, val_batches, autocast=config.autocast, channels_last=config.channels_last
+                )
+                miou = mean_iou(conf)
                 if stopper.update(miou):
                     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             history.append(EpochRecord(epoch, mean_loss, miou, lrs[-1]))
@@ -469,6 +531,8 @@ def train(
                     group["lr"] *= config.plateau_factor
                 stopper.bad = 0
     model.eval()
+    for module in frozen:
+        module.requires_grad_(True)
     if best_state is not None:
         model.load_state_dict(best_state)
     has_best = val_set is not None and best_state is not None

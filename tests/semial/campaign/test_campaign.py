@@ -4,6 +4,7 @@ import csv
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -109,8 +110,9 @@ def _kill_when(proc, ready, delay_s: float = 0.0) -> None:
 
 def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     """Killed at a (seeded) random moment of the first mission, resumed, killed again in
-    the second mission, resumed to the end: the uninterrupted run's metrics.csv, byte for
-    byte. (benchmarks/kill_campaign.py does this at 20 random moments.)"""
+    the second mission, resumed to the end by two processes at once (one is refused): the
+    uninterrupted run's metrics.csv, byte for byte. (benchmarks/kill_campaign.py does this
+    at 20 random moments.)"""
     out_ref, _ = smoke_run
     out = tmp_path / "killed"
     cmd = [
@@ -152,8 +154,17 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     )
     assert len(read_rows(out)) == 1  # the finished mission survived the kill
 
-    subprocess.run([*cmd, "--resume"], env=env, check=True, capture_output=True)
+    # Two resumes at once (two terminals): one runs, the other is refused in one line.
+    twins = [start("--resume") for _ in range(2)]
+    codes = [proc.wait() for proc in twins]
+    errors = [proc.stderr.read().decode() for proc in twins]
+    assert sorted(codes) == [0, 2], errors
+    refused = errors[codes.index(2)].strip().splitlines()
+    assert len(refused) == 1 and f"{out} is in use" in refused[0], refused
     assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+    assert len(list((out / "frames" / "mission_01").glob("*.npz"))) == len(
+        list((out_ref / "frames" / "mission_01").glob("*.npz"))
+    )
     sessions = json.loads(state.read_text())["sessions"]
     assert [(s["first_mission"], s["threads"]) for s in sessions] == [(0, 1), (0, 1), (1, 1)]
     assert [s["device"] for s in sessions] == ["cpu"] * 3  # auto without CUDA
@@ -166,6 +177,7 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
         ({"planner": "zigzag"}, "planner: unknown planner 'zigzag'"),
         ({"labelling": {"strategy": "lazy"}}, "labelling.strategy: input should be 'full', 'semi'"),
         ({"mission": {"budget_s": 0}}, "mission.budget_s: input should be greater than 0"),
+        ({"mission": {"budget_s": 1e308}}, "mission.budget_s: input should be less than or"),
         ({"mission": {"budgett_s": 10}}, r"unknown key\(s\) budgett_s .* budget_s"),
         ({"mission": {"starts": [[0.5]]}}, r"mission.starts: too few values"),
         ({"mission": {"starts": []}}, r"mission: starts: give at least one start"),
@@ -322,3 +334,44 @@ def test_the_report_puts_clicks_against_semi_in_seconds(smoke_run, clicks_run, t
     semi = read_rows(smoke_run[0])[-1]
     level, spent = float(semi["miou"]), float(semi["human_seconds"])
     assert f"| frontier / clicks | {level:.3f} | {spent:.0f} |" in table
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 16 MB tmpfs (a file system that fills up), mounted for the test; skipped where
+    mounting is not allowed (not root, or a container without the capability)."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    cmd = ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mnt)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    except FileNotFoundError:
+        pytest.skip("no mount command here")
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {done.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_is_one_line_and_resume_ends_as_the_uninterrupted_run(smoke_run, small_disk):
+    out_ref, _ = smoke_run
+    out = small_disk / "run"
+    filler = small_disk / "filler"
+    free = shutil.disk_usage(small_disk).free
+    filler.write_bytes(b"\0" * (free - 3_000_000))  # the run folder needs ~10 MB
+    cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke"]
+    cmd += ["--planner", PLANNER, "--out", str(out), "--threads", "1", "--quiet"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    full = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    lines = full.stderr.strip().splitlines()
+    assert full.returncode == 2, full.stderr
+    assert len(lines) == 1 and "Traceback" not in full.stderr, full.stderr
+    assert lines[0].startswith("error: no space left on the file system of ")
+    assert str(out) in lines[0]
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # no half-written file
+
+    filler.unlink()  # space freed: the run continues where it stopped
+    subprocess.run([*cmd, "--resume"], env=env, check=True, capture_output=True)
+    assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()

@@ -8,14 +8,19 @@ import numpy as np
 import pytest
 import torch
 
+import semial.model.device as device_module
 from semial.model.device import (
     DeviceError,
     autocast_context,
+    autocast_of,
     check_autocast,
     device_info,
+    memory_format,
     model_device,
+    native_bfloat16,
     reproducible,
     resolve_device,
+    resolve_precision,
     to_device,
 )
 from semial.model.erfnet import ERFNetConfig
@@ -169,3 +174,38 @@ def test_the_model_stack_imports_nothing_else():
     assert all(m == "semial" or m.startswith("semial.model") for m in eval(model_modules))
     assert set(eval(sim3d_modules)) <= {"sim3d", "sim3d.errors", "sim3d.files"}
     assert heavy == "[]"
+
+
+def test_precision_auto_follows_the_cpus_bfloat16_instructions(monkeypatch):
+    cpu = torch.device("cpu")
+    for flags, expected in (
+        ({"avx512_bf16"}, "bfloat16"),
+        ({"amx_bf16"}, "bfloat16"),
+        (set(), "float32"),
+    ):
+        monkeypatch.setattr(device_module, "_cpu_flags", lambda flags=flags: {"sse2", *flags})
+        assert native_bfloat16(cpu) == (expected == "bfloat16")
+        assert resolve_precision("auto", cpu) == expected
+        assert resolve_precision("float32", cpu) == "float32"  # asked for: kept
+        assert resolve_precision("bfloat16", cpu) == "bfloat16"
+    with pytest.raises(ValueError, match="precision must be one of auto, float32, bfloat16"):
+        resolve_precision("fp16", cpu)
+    assert autocast_of("float32") is None and autocast_of("bfloat16") == "bfloat16"
+    with pytest.raises(ValueError, match="resolve the precision first"):
+        autocast_of("auto")
+
+
+def test_the_cpu_flags_are_read_from_this_machine():
+    flags = device_module._cpu_flags()
+    if os.path.exists("/proc/cpuinfo"):
+        assert flags and all(isinstance(f, str) for f in flags)
+
+
+def test_memory_format_puts_the_model_in_the_layout_asked_for():
+    model = ERFNetConfig(num_classes=3, width=0.5).build()
+    params = list(model.parameters())
+    assert memory_format(model, True) == torch.channels_last
+    assert model.head.weight.is_contiguous(memory_format=torch.channels_last)
+    assert memory_format(model, False) == torch.contiguous_format
+    assert model.head.weight.is_contiguous()
+    assert all(a is b for a, b in zip(params, model.parameters(), strict=True))  # same objects

@@ -14,6 +14,7 @@ from semial.training.trainer import (
     MixedBatchSampler,
     TrainConfig,
     evaluate,
+    evaluation_batches,
     train,
     weighted_cross_entropy,
 )
@@ -350,3 +351,71 @@ def test_class_weights_favour_rare_classes_with_a_mean_pixel_weight_of_one():
     src = torch.full((1, 1, 2), SOURCE_HUMAN, dtype=torch.uint8)
     loss = weighted_cross_entropy(logits, y, src, 1.0, 1.0, torch.tensor(w))
     assert loss.item() == pytest.approx(np.log(3.0), rel=1e-5)  # uniform logits: CE log 3
+
+
+@pytest.mark.parametrize(
+    ("autocast", "channels_last"), [(None, False), (None, True), ("bfloat16", True)]
+)
+def test_each_precision_and_layout_gives_the_same_weights_run_to_run(autocast, channels_last):
+    data = LabelledSet(_halves(4, 0))
+    cfg = TrainConfig(
+        epochs=2,
+        steps_per_epoch=2,
+        lr=1e-3,
+        max_lr=1e-2,
+        final_lr=1e-4,
+        autocast=autocast,
+        channels_last=channels_last,
+    )
+    models = [NET.build(seed=0) for _ in range(2)]
+    results = [train(m, data, data, cfg, progress=False) for m in models]
+    a, b = (m.state_dict() for m in models)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert results[0].history == results[1].history
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    assert models[0].head.weight.is_contiguous(memory_format=layout)
+
+
+def test_channels_last_changes_the_layout_not_the_arithmetic():
+    from semial.model.device import memory_format
+    from semial.model.erfnet import network_inputs
+
+    data = LabelledSet(_halves(4, 0))
+    model = NET.build(seed=0).eval()
+    x = network_inputs(np.stack([s.rgb for s in data]))
+    with torch.no_grad():
+        memory_format(model, False)
+        nchw = model(x)
+        memory_format(model, True)
+        nhwc = model(x.contiguous(memory_format=torch.channels_last))
+    torch.testing.assert_close(nhwc, nchw, rtol=1e-4, atol=1e-4)  # other float sums only
+    losses = []
+    for cl in (False, True):
+        cfg = TrainConfig(epochs=1, steps_per_epoch=2, lr=1e-4, max_lr=1e-3, channels_last=cl)
+        result = train(NET.build(seed=0), data, None, cfg, progress=False)
+        losses.append(result.history[0].train_loss)
+    assert losses[0] == pytest.approx(losses[1], rel=1e-4)
+
+
+def test_frozen_blocks_keep_their_pretrained_weights_and_statistics():
+    data = LabelledSet(_halves(6, 0))
+    model = NET.build(seed=0)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    cfg = TrainConfig(epochs=2, steps_per_epoch=3, lr=1e-3, max_lr=1e-2, frozen_blocks=7)
+    train(model, data, data, cfg, progress=False)
+    after = model.state_dict()
+    frozen = [k for k in after if k.startswith("encoder.") and int(k.split(".")[1]) < 7]
+    trained = [k for k in after if k not in frozen and after[k].is_floating_point()]
+    assert frozen and all(torch.equal(after[k], before[k]) for k in frozen)  # BN stats too
+    assert all(not torch.equal(after[k], before[k]) for k in trained if k.endswith("weight"))
+    assert all(p.requires_grad for p in model.parameters())  # restored for the next user
+    with pytest.raises(ValueError, match="frozen_blocks must be in 0..16"):
+        TrainConfig(frozen_blocks=17)
+
+
+def test_prepared_validation_batches_score_as_the_set():
+    data = LabelledSet(_halves(5, 3))
+    model = NET.build(seed=1)
+    batches = evaluation_batches(data, torch.device("cpu"), batch_size=2)
+    assert [len(labels) for _, labels in batches] == [2, 2, 1]
+    np.testing.assert_array_equal(evaluate(model, batches), evaluate(model, data, batch_size=2))
