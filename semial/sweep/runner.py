@@ -23,13 +23,16 @@ Rules that make a sweep safe to kill and rerun:
   two processes never build one entry twice);
 * each trial holds its run folder's lock (the folder itself, so no lock file is left), so
   a stray worker of an earlier driver can never write into a trial that a new driver
-  resumes: the new one waits until the stray one has gone.
+  resumes: the new one waits until the stray one has gone;
+* a local Ray instance's session folder (in the system temp directory) is removed when
+  the sweep ends; a cluster's (``--address``) is its owner's.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 import traceback
 from dataclasses import dataclass
@@ -240,11 +243,26 @@ def _start_ray(address: str | None, console: Console):
     if address is None:
         cores = len(os.sched_getaffinity(0))
         console.log(f"starting a local Ray instance with {cores} CPUs")
-        ray.init(num_cpus=cores, **options)
+        context = ray.init(num_cpus=cores, **options)
+        # The instance is ours: its session folder (logs, sockets) goes when it does.
+        session = Path(context.address_info["session_dir"])
     else:
         console.log(f"joining the Ray cluster at {address}")
         ray.init(address=address, **options)
-    return ray
+        session = None  # the cluster's own, kept by whoever runs it
+    return ray, session
+
+
+def _stop_ray(ray, session: Path | None) -> None:
+    """Shut Ray down; remove the session folder of a local instance (and Ray's
+    ``session_latest`` link when it points there)."""
+    ray.shutdown()
+    if session is None:
+        return
+    shutil.rmtree(session, ignore_errors=True)
+    latest = session.parent / "session_latest"
+    if latest.is_symlink() and not latest.exists():
+        latest.unlink(missing_ok=True)
 
 
 def run_sweep(
@@ -298,7 +316,7 @@ def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | Non
 
 
 def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
-    ray = _start_ray(address, console)
+    ray, session = _start_ray(address, console)
     try:
         resources = dict(num_cpus=spec.cpus_per_trial, num_gpus=spec.gpus_per_trial)
         prepare = ray.remote(max_retries=MAX_RETRIES)(_prepare).options(**resources)
@@ -341,7 +359,7 @@ def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
                     state[name] = "done" if outcome == "done" else "failed"
                 live.update(table())
     finally:
-        ray.shutdown()
+        _stop_ray(ray, session)
 
 
 def _summary(final: list[TrialStatus], console: Console) -> None:

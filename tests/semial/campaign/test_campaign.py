@@ -375,3 +375,31 @@ def test_a_full_disk_is_one_line_and_resume_ends_as_the_uninterrupted_run(smoke_
     filler.unlink()  # space freed: the run continues where it stopped
     subprocess.run([*cmd, "--resume"], env=env, check=True, capture_output=True)
     assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+
+
+def test_a_full_cache_disk_is_one_line_and_the_next_run_builds_the_entries(
+    smoke_run, small_disk, tmp_path
+):
+    out_ref, _ = smoke_run
+    cache = small_disk / "cache"
+    filler = small_disk / "filler"
+    free = shutil.disk_usage(small_disk).free
+    filler.write_bytes(b"\0" * (free - 200_000))  # a scene and a checkpoint need more
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke"]
+    cmd += ["--planner", PLANNER, "--out", str(out), "--threads", "1", "--quiet"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", SEMIAL_CACHE=str(cache))
+    full = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    lines = full.stderr.strip().splitlines()
+    assert full.returncode == 2, full.stderr
+    assert len(lines) == 1 and "Traceback" not in full.stderr, full.stderr
+    assert lines[0].startswith("error: no space left on the file system of ")
+    assert str(cache) in lines[0]
+    left = [p for p in cache.rglob("*") if p.is_file()]
+    assert not [p for p in left if p.name.endswith(".tmp")]  # no half-written entry
+    assert not [p for p in left if p.suffix in (".pt", ".npz")]  # no entry that a run trusts
+
+    filler.unlink()  # space freed: the entries are built and the run goes on as usual
+    again = [*cmd, "--resume"] if (out / "config.toml").is_file() else cmd
+    subprocess.run(again, env=env, check=True, capture_output=True)
+    assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()

@@ -4,7 +4,9 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -24,6 +26,11 @@ GRID = {
 }
 
 
+def ray_sessions():
+    """The session folders of Ray instances in the system temp directory."""
+    return set((Path(tempfile.gettempdir()) / "ray").glob("session_2*"))
+
+
 def listing(folder):
     return sorted((p.relative_to(folder), p.stat().st_mtime_ns) for p in folder.rglob("*"))
 
@@ -31,7 +38,9 @@ def listing(folder):
 @pytest.fixture(scope="module")
 def grid_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweeps") / "grid"
+    before = ray_sessions()
     result = run_sweep(parse_spec(GRID), out)
+    assert ray_sessions() <= before  # the local instance's session folder went with it
     return out, result
 
 
