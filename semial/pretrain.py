@@ -26,7 +26,7 @@ from rich.console import Console
 
 from semial.config_io import STRICT, to_plain
 from semial.metrics import score
-from semial.model import ERFNet, load_checkpoint, save_checkpoint
+from semial.model import CheckpointError, ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, resolve_device
 from semial.training import MODEL_PRESETS, LabelledSet, ModelPreset, Sample, train
 from sim3d.camera import Intrinsics, camera_pose
@@ -222,6 +222,19 @@ def _semial_version() -> str:
         return "unknown"
 
 
+def _usable(path: Path, console: Console) -> bool:
+    """Whether the cache entry ``path`` is there and loads (its weights checksum included);
+    a damaged one is said and built again, as a missing one is."""
+    if not path.is_file():
+        return False
+    try:
+        load_checkpoint(path)
+    except CheckpointError as err:
+        console.log(f"the cached model is damaged, building it again: {err}")
+        return False
+    return True
+
+
 def pretrained_checkpoint(
     model_preset: str,
     config: PretrainConfig,
@@ -273,12 +286,11 @@ def pretrained_checkpoint(
         path = Path(out)
     else:
         path = cache_dir() / "models" / f"pretrained-{model_preset}-{digest}.pt"
-        if path.is_file():
-            load_checkpoint(path)  # a damaged cache file fails here, naming the file
+        if _usable(path, console):
             return path
     # Only the cache is locked: a lock file beside the user's own --out file would be litter.
     with locked(path) if out is None else nullcontext():
-        if out is None and path.is_file():  # another process built it meanwhile
+        if out is None and _usable(path, console):  # another process built it meanwhile
             return path
         console.log(f"pre-training the {model_preset} model on {config.scene!r} (first use)")
         model, report = pretrain(

@@ -208,14 +208,27 @@ def _run(
     console: Console,
 ) -> list[dict]:
     config = run.config
-    run.record_session(environment(device))
     with console.status(f"scene {config.scene!r}, test and validation images..."):
         world = World(config)
-    if "mixes" not in run.state():
-        run.set_state("mixes", world.mixes())
     classes = world.scene.classes
     k = classes.num_classes
     store = FrameStore(run.root / "frames")
+    done = run.completed
+    human: dict[str, np.ndarray] = {}
+    if done:
+        # Everything a resume reads back, read before anything is written: a damaged file
+        # is named now, not after a mission's flight and training.
+        model = load_checkpoint(run.path("checkpoints", done - 1, ".pt"), num_classes=k).model
+        vmap = load_map(run.path("maps", done - 1, ".npz"))
+        for m in range(done):
+            data = run.load_arrays("labels", m)
+            human.update({key.replace("|", "/"): v for key, v in data.items()})
+        for key in store.keys():
+            store.load(key)
+        model = model.to(device)
+    run.record_session(environment(device))
+    if "mixes" not in run.state():
+        run.set_state("mixes", world.mixes())
     size = config.mission.image_size
     pretrained = config.pretrain.checkpoint(
         config.model,
@@ -226,8 +239,6 @@ def _run(
         precision=config.precision,
     )
     strategy = config.labelling.strategy
-    done = run.completed
-    human: dict[str, np.ndarray] = {}
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
         if strategy == "self":
@@ -242,12 +253,6 @@ def _run(
         vmap = world.empty_map(config)
     else:
         console.log(f"resuming after mission {done - 1}")
-        last = run.path("checkpoints", done - 1, ".pt")
-        model = load_checkpoint(last, num_classes=k, device=device).model
-        vmap = load_map(run.path("maps", done - 1, ".npz"))
-        for m in range(done):
-            data = run.load_arrays("labels", m)
-            human.update({key.replace("|", "/"): v for key, v in data.items()})
     warm = run.state().get("warmup_cost", {"images": 0, "pixels": 0})
     # Re-training starts from the pre-trained model (``self``: the warmed-up one).
     base = run.root / "checkpoints" / "warmup.pt" if strategy == "self" else pretrained

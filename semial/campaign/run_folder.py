@@ -4,7 +4,8 @@ Layout::
 
     config.toml            the whole config (plain data; ``threads`` resolved to a number,
                            ``precision`` to float32 or bfloat16)
-    state.json             completed missions' rows, the baseline, the sessions (the commit point)
+    state.json             completed missions' rows, the baseline, the sessions (the commit
+                           point; it holds a SHA-256 of its content, checked on every read)
     metrics.csv            one row per completed mission (regenerated from state.json); only
                            columns that the config and seed decide, so that two runs of one
                            config with one thread count give byte-identical files
@@ -30,6 +31,7 @@ the kernel, so it never blocks a later resume.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -81,6 +83,11 @@ MARKER = "config.toml"
 
 class RunFolderError(UserError, ValueError):
     """A run folder cannot be created or resumed as asked; the message says what to do."""
+
+
+def _digest(state: dict) -> str:
+    """SHA-256 (hex) of a state dict's canonical JSON (sorted keys)."""
+    return hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
 
 
 def _csv(columns: tuple[str, ...], rows: list[dict]) -> str:
@@ -226,6 +233,9 @@ class RunFolder:
             state = json.loads(path.read_text())
             if not isinstance(state.get("missions"), list):
                 raise ValueError("no list of missions")
+            stored = state.pop("sha256", None)
+            if stored is not None and stored != _digest(state):
+                raise ValueError("its content does not match the checksum written with it")
         except (ValueError, UnicodeDecodeError, AttributeError) as err:
             raise RunFolderError(
                 f"{path} is damaged ({err}); the run cannot resume from it. Start over with "
@@ -235,7 +245,9 @@ class RunFolder:
         return state
 
     def _write_state(self, state: dict) -> None:
-        write_atomic(self.root / "state.json", json.dumps(state, indent=1))
+        # The checksum turns a flipped digit (a bad disk) into an error, not a wrong metric.
+        text = json.dumps({**state, "sha256": _digest(state)}, indent=1)
+        write_atomic(self.root / "state.json", text)
         write_atomic(self.root / "metrics.csv", _csv(METRICS_COLUMNS, state["missions"]))
         write_atomic(self.root / "timings.csv", _csv(TIMING_COLUMNS, state["missions"]))
 

@@ -3,11 +3,15 @@
 The file is ``torch.save`` of a dict of tensors, strings, numbers and lists only: the
 state dict, the architecture config as a dict, class names, the preset name and free
 training metadata. No config object is ever pickled, and loading uses
-``torch.load(weights_only=True)``. Writes are atomic (temporary file, then rename).
+``torch.load(weights_only=True)``. Writes are atomic (temporary file, then rename). A
+SHA-256 of the weights is stored beside them and checked on load: torch reads a file with
+flipped bytes in its tensor data without complaint, so without it a bad disk or a damaged
+copy would give other weights silently (files written before the checksum load unchecked).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from dataclasses import dataclass, field
@@ -20,7 +24,13 @@ from semial.model.erfnet import ERFNet, ERFNetConfig
 from sim3d.errors import UserError
 from sim3d.files import write_atomic
 
-__all__ = ["Checkpoint", "CheckpointError", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "Checkpoint",
+    "CheckpointError",
+    "load_checkpoint",
+    "save_checkpoint",
+    "weights_digest",
+]
 
 FORMAT = "semial.erfnet"
 VERSION = 1
@@ -64,6 +74,16 @@ def _check_plain(value: object, where: str) -> None:
     )
 
 
+def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 (hex) of a state dict: each tensor's name, dtype, shape and bytes, by name."""
+    h = hashlib.sha256()
+    for name in sorted(state_dict):
+        t = state_dict[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
 def save_checkpoint(
     path: str | os.PathLike,
     model: ERFNet,
@@ -93,6 +113,7 @@ def save_checkpoint(
         "metadata": metadata,
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
+    payload["sha256"] = weights_digest(payload["state_dict"])
     return write_atomic(path, lambda f: torch.save(payload, f))
 
 
@@ -139,6 +160,14 @@ def load_checkpoint(
     if payload.get("version") != VERSION:
         raise CheckpointError(
             f"{path} has checkpoint version {payload.get('version')}; this semial reads {VERSION}"
+        )
+    stored = payload.get("sha256")
+    state = payload.get("state_dict")
+    if stored is not None and (not isinstance(state, dict) or weights_digest(state) != stored):
+        raise CheckpointError(
+            f"{path} is damaged: its weights do not match the checksum saved with them (a "
+            "truncated copy or a bad disk?); restore the file, or delete it if it is a cache "
+            "entry (it is then built again)"
         )
     try:
         config = ERFNetConfig.from_dict(payload["config"])

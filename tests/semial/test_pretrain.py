@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import semial.pretrain as pretrain_module
-from semial.model import CheckpointError, load_checkpoint
+from semial.model import load_checkpoint
 from semial.pretrain import (
     CODE_VERSION,
     PretrainConfig,
@@ -134,12 +134,18 @@ def test_the_cache_key_follows_the_scene_content_and_the_code(tmp_path, training
     assert len(trainings) == 6
 
 
-def test_a_damaged_cache_entry_is_named(tmp_path, trainings):
+def test_a_damaged_cache_entry_is_built_again(tmp_path, trainings):
     cfg = config_on(tower_scene().save(tmp_path / "a"))
     path = pretrained_checkpoint("cpu", cfg, 48, 90.0, progress=False)
-    path.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match=f"{path} is not a readable checkpoint"):
-        pretrained_checkpoint("cpu", cfg, 48, 90.0, progress=False)
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 2])  # truncated by a crash
+    assert pretrained_checkpoint("cpu", cfg, 48, 90.0, progress=False) == path
+    assert len(trainings) == 2 and path.read_bytes() == good  # the same model, built again
+    flipped = bytearray(good)
+    flipped[len(good) // 2] ^= 0xFF  # a bad disk: torch alone would load other weights
+    path.write_bytes(bytes(flipped))
+    assert pretrained_checkpoint("cpu", cfg, 48, 90.0, progress=False) == path
+    assert len(trainings) == 3 and path.read_bytes() == good
 
 
 def test_an_explicit_output_file_is_written_and_replaced_only_with_force(tmp_path, trainings):

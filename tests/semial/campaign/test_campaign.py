@@ -403,3 +403,73 @@ def test_a_full_cache_disk_is_one_line_and_the_next_run_builds_the_entries(
     again = [*cmd, "--resume"] if (out / "config.toml").is_file() else cmd
     subprocess.run(again, env=env, check=True, capture_output=True)
     assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def first_of_two(tmp_path_factory):
+    """A run folder with mission 0 of 2 committed (what a kill after mission 0 leaves; made
+    by a 1-mission run whose config then asks for 2, so no kill timing is involved), and
+    that folder resumed undamaged (the reference)."""
+    root = tmp_path_factory.mktemp("damaged")
+    base = root / "base"
+    run_campaign(smoke(threads=1, missions=1), base, progress=False)
+    config = base / "config.toml"
+    config.write_text(config.read_text().replace("missions = 1\n", "missions = 2\n"))
+    ref = root / "ref"
+    shutil.copytree(base, ref)
+    run_campaign(None, ref, resume=True, progress=False)
+    return base, ref
+
+
+def _damage(path, how: str) -> None:
+    data = bytearray(path.read_bytes())
+    if how == "cut":
+        path.write_bytes(bytes(data[: len(data) // 2]))
+    elif how == "flip":
+        mid = len(data) // 2
+        data[mid : mid + 8] = bytes(b ^ 0xFF for b in data[mid : mid + 8])
+        path.write_bytes(bytes(data))
+    else:  # one digit of a metric: still valid JSON, a wrong number without the checksum
+        text = path.read_text()
+        key = '"miou": 0.'
+        at = text.index(key) + len(key)
+        path.write_text(text[:at] + str((int(text[at]) + 1) % 10) + text[at + 1 :])
+
+
+@pytest.mark.parametrize(
+    "name, how",
+    [
+        ("state.json", "cut"),
+        ("state.json", "flip"),
+        ("state.json", "digit"),
+        ("config.toml", "cut"),
+        ("checkpoints/mission_00.pt", "cut"),
+        ("checkpoints/mission_00.pt", "flip"),
+        ("maps/mission_00.npz", "cut"),
+        ("maps/mission_00.npz", "flip"),
+        ("labels/mission_00.npz", "cut"),
+        ("frames/mission_00/0003.npz", "flip"),
+    ],
+)
+def test_a_damaged_file_is_named_in_one_line_and_nothing_changes(first_of_two, tmp_path, name, how):
+    base, _ = first_of_two
+    out = tmp_path / "run"
+    shutil.copytree(base, out)
+    _damage(out / name, how)
+    before = sorted((p, p.read_bytes()) for p in out.rglob("*") if p.is_file())
+    cmd = [sys.executable, "-m", "semial", "campaign", "--out", str(out), "--resume", "--quiet"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert str(out / name) in lines[0] and "Traceback" not in done.stderr
+    assert sorted((p, p.read_bytes()) for p in out.rglob("*") if p.is_file()) == before
+
+
+def test_a_damaged_metrics_csv_is_written_again_from_the_state(first_of_two, tmp_path):
+    base, ref = first_of_two
+    out = tmp_path / "run"
+    shutil.copytree(base, out)
+    _damage(out / "metrics.csv", "cut")
+    run_campaign(None, out, resume=True, progress=False)
+    assert (out / "metrics.csv").read_bytes() == (ref / "metrics.csv").read_bytes()

@@ -1,5 +1,6 @@
 """Run folders: creation, refusals, resume, the commit point and the clean-up on resume."""
 
+import hashlib
 import json
 import os
 import signal
@@ -66,7 +67,9 @@ def test_a_new_run_folder_holds_the_config_and_an_empty_state(tmp_path):
     assert stored["threads"] == cores and stored["preset"] == "smoke"
     assert RunFolder.stored_config(tmp_path / "run") == run.config
     state = json.loads((tmp_path / "run" / "state.json").read_text())
+    digest = state.pop("sha256")  # of the rest, so that a flipped digit is found
     assert state == {"missions": [], "baseline": None, "sessions": []}
+    assert digest == hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
     assert (tmp_path / "run" / "metrics.csv").read_text() == HEADER + "\n"
     assert (tmp_path / "run" / "timings.csv").read_text() == "mission,wall_time_s,train_time_s\n"
     assert run.completed == 0

@@ -105,3 +105,38 @@ def test_load_onto_cuda_and_save_back(saved, tmp_path):
     again = load_checkpoint(save_checkpoint(tmp_path / "back.pt", gpu), CFG).model
     a, b = model.state_dict(), again.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_damaged_copies_are_refused_never_read_as_other_weights(saved, tmp_path):
+    path, model = saved
+    good = path.read_bytes()
+    ref = model.state_dict()
+    refused = 0
+    for k in range(40):  # 8 flipped bytes or a cut, at 20 places over the file each
+        bad = bytearray(good)
+        at = (k // 2) * len(good) // 20 + 7
+        if k % 2:
+            bad = bad[:at]
+        else:
+            bad[at : at + 8] = bytes(b ^ 0xFF for b in bad[at : at + 8])
+        (tmp_path / "bad.pt").write_bytes(bytes(bad))
+        try:
+            got = load_checkpoint(tmp_path / "bad.pt").model.state_dict()
+        except CheckpointError as err:
+            assert str(tmp_path / "bad.pt") in str(err)
+            refused += 1
+            continue
+        assert all(torch.equal(got[n], ref[n]) for n in ref)  # loaded: the same weights
+    assert refused >= 30
+
+
+def test_a_flipped_weight_byte_is_named_by_the_checksum(saved, tmp_path):
+    path, _ = saved
+    payload = torch.load(path, weights_only=True)
+    payload["state_dict"]["encoder.0.conv.weight"].view(-1)[0] += 1.0
+    torch.save(payload, tmp_path / "edited.pt")
+    with pytest.raises(CheckpointError, match="do not match the checksum saved with them"):
+        load_checkpoint(tmp_path / "edited.pt")
+    del payload["sha256"]  # a checkpoint written before checksums: loaded unchecked
+    torch.save(payload, tmp_path / "old.pt")
+    assert load_checkpoint(tmp_path / "old.pt").config == CFG
