@@ -359,6 +359,10 @@ PRESETS: dict[str, CampaignConfig] = {
         retrain_schedule="plateau",
         validate_every=20,
         patience=5,
+        # bfloat16 where the CPU has it (docs/results/retrain-speed/README.md): at three
+        # training seeds its test mIoU stayed within the float32 re-training's noise
+        # (0.647 +- 0.015 against 0.637 +- 0.023) at 1.37x the speed on one core.
+        precision="auto",
         mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
         evaluation=EvaluationConfig(scene="study-test", num_images=100),
         pretrain=PretrainConfig(num_train=256, num_val=32, epochs=60),

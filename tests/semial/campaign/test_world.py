@@ -53,7 +53,9 @@ def test_class_mix_counts_labelled_pixels_only():
 
 
 def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
-    config = campaign_preset("study")
+    assert campaign_preset("study").precision == "auto"
+    # as a run folder resolves it on a CPU without native bfloat16
+    config = with_overrides(campaign_preset("study"), {"precision": "float32"})
     cfg = _train_config(config, seed=7)
     assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 2000
     assert cfg.schedule == "plateau"  # the budget only caps it
