@@ -54,6 +54,11 @@ class GeoGrid:
     crs: str = ""
 
     def __post_init__(self) -> None:
+        if not all(np.isfinite([self.x0, self.y0, self.gsd_x, self.gsd_y])):
+            raise SceneImportError(
+                f"the georeference is not finite (corner {self.x0}, {self.y0}, pixel "
+                f"{self.gsd_x} x {self.gsd_y}); the file's geo tags may be damaged"
+            )
         if not (self.gsd_x > 0 and self.gsd_y > 0):
             raise SceneImportError(
                 f"pixel sizes must be positive, got {self.gsd_x} x {self.gsd_y}; "
@@ -101,7 +106,7 @@ def read_raster(path: str | os.PathLike) -> Raster:
     if suffix == ".npy":
         try:
             data = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as err:
+        except Exception as err:  # a damaged header fails in numpy's parser, any type
             raise SceneImportError(f"cannot read {path} as a NumPy array: {err}") from None
         return Raster(data, None, None, path)
     if suffix in (".png", ".jpg", ".jpeg"):
@@ -126,7 +131,7 @@ def _read_tiff(path: Path) -> Raster:
             page = tif.pages[0]
             data = page.asarray()
             tags = {tag.code: tag.value for tag in page.tags.values()}
-    except (tifffile.TiffFileError, ValueError, OSError, IndexError) as err:
+    except Exception as err:  # tifffile raises many types for a damaged file
         raise SceneImportError(f"cannot read {path} as a TIFF: {err}") from None
     if data.ndim == 3 and data.shape[0] in (3, 4) and data.shape[2] not in (3, 4):
         data = np.moveaxis(data, 0, -1)  # planar (C, H, W) -> (H, W, C)

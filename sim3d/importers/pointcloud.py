@@ -110,6 +110,11 @@ WATER_CODE = 9
 _NICE_GSD = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0)
 
 
+MAX_CELLS = 100_000_000
+"""Cells a built scene may have at most (10 000 x 10 000: 3 km at 0.3 m); larger grids
+come from damaged headers or a mistaken gsd and would exhaust memory."""
+
+
 @dataclass(frozen=True, eq=False)
 class PointCloud:
     """Points of one or several files: xyz (N, 3) float64 source CRS metres, codes (N,)
@@ -220,12 +225,21 @@ class PointCloudConfig:
             raise SceneImportError("no point cloud files given; pass one or more .las/.laz")
         if self.gsd is not None and not self.gsd > 0:
             raise SceneImportError(f"gsd must be positive metres per cell, got {self.gsd}")
-        if self.fill_radius_px < 0:
-            raise SceneImportError(f"fill_radius_px must be >= 0, got {self.fill_radius_px}")
+        if not 0 <= self.fill_radius_px <= 1000:  # a kernel of the radius is built
+            raise SceneImportError(
+                f"fill_radius_px must be 0..1000 cells, got {self.fill_radius_px}"
+            )
+        if not 0 <= self.seed < 2**63:
+            raise SceneImportError(f"seed must be 0 .. 2**63 - 1, got {self.seed}")
 
     def build(self) -> Scene:
         low, high, drop = self._lookup()
         cloud = read_clouds(self.paths)
+        if not np.isfinite(cloud.xyz).all():
+            raise SceneImportError(
+                f"{', '.join(map(str, self.paths))} hold coordinates that are not finite; a "
+                "header's scale or offset may be damaged"
+            )
         keep = ~drop[cloud.codes]
         xyz, codes = cloud.xyz[keep], cloud.codes[keep]
         pts_rgb = None if cloud.rgb is None else cloud.rgb[keep]
@@ -260,6 +274,11 @@ class PointCloudConfig:
             y_top = math.ceil(hi[1] / gsd) * gsd
             w = max(math.ceil((hi[0] - x0) / gsd), 2)
             h = max(math.ceil((y_top - lo[1]) / gsd), 2)
+        if w * h > MAX_CELLS:  # a damaged header's extent, or a gsd far too fine
+            raise SceneImportError(
+                f"the scene would be {w:,} x {h:,} cells of {gsd:g} m (at most {MAX_CELLS:,}); "
+                "pass a coarser gsd or bounds, or check the files' headers"
+            )
         col = np.floor((xyz[:, 0] - x0) / gsd).astype(np.int64)
         row = np.floor((y_top - xyz[:, 1]) / gsd).astype(np.int64)
         if self.bounds is None:  # points on the far edges belong to the last cell

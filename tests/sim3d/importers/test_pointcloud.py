@@ -208,3 +208,24 @@ def test_auto_gsd_rounds_to_about_two_points_per_cell():
     assert auto_gsd(400_000, 10_000) == 0.25
     assert auto_gsd(480_000, 240_000) == 1.0
     assert auto_gsd(10, 1e6) == 10.0
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered in cast:RuntimeWarning")  # -inf
+def test_damaged_headers_and_options_are_refused_before_memory_runs_out(tmp_path, coloured):
+    """What fuzzing found: a header whose offset is -inf, an extent that needs 142 GiB, a
+    fill radius of 10^6 cells and a seed of 2**64 (the last two crashed the process)."""
+    raw = bytearray(write_las(tmp_path / "far.las", *make_points()[:4]).read_bytes())
+    raw[131:147] = np.array([10.0, 10.0]).tobytes()  # damaged x, y scales: a 120 km extent
+    far = tmp_path / "far.las"
+    far.write_bytes(bytes(raw))
+    with pytest.raises(SceneImportError, match="cells of 0.5 m .at most 100,000,000"):
+        PointCloudConfig((far,), gsd=0.5).build()
+    las = laspy.read(coloured)
+    las.header.offsets = np.array([E0, N0, -np.inf])
+    las.write(tmp_path / "inf.las")
+    with pytest.raises(SceneImportError, match="coordinates that are not finite"):
+        PointCloudConfig((tmp_path / "inf.las",), gsd=0.5).build()
+    with pytest.raises(SceneImportError, match="fill_radius_px must be 0..1000"):
+        PointCloudConfig((coloured,), fill_radius_px=1_000_000)
+    with pytest.raises(SceneImportError, match="seed must be"):
+        PointCloudConfig((coloured,), seed=2**64)

@@ -177,3 +177,32 @@ def test_cli_import_rasters(tmp_path, ortho):
     assert "7.5 x 5.0 m" in result.output
     scene = Scene.load(out)
     assert scene.shape == (20, 30) and scene.meta["origin_crs_m"] == [1000.0, 2000.0]
+
+
+def test_damaged_rasters_are_named_never_a_traceback(tmp_path, ortho):
+    """Cut, shortened and byte-flipped GeoTIFFs and .npy files (what fuzzing found: a
+    TypeError inside tifffile, a tokenizer error inside numpy's header parser) give a
+    SceneImportError naming the file, or load."""
+    np.save(tmp_path / "dsm.npy", np.zeros((4, 5), np.float32))
+    for good in (ortho, tmp_path / "dsm.npy"):
+        data = good.read_bytes()
+        for k in range(60):
+            at = (k * 7919) % len(data)
+            if k % 3 == 0:
+                bad = data[:at]
+            elif k % 3 == 1:
+                bad = data[:at] + data[at + 299 :]
+            else:
+                bad = data[:at] + bytes(b ^ 0xFF for b in data[at : at + 4]) + data[at + 4 :]
+            path = tmp_path / f"bad{good.suffix}"
+            path.write_bytes(bad)
+            try:
+                read_raster(path)
+            except SceneImportError as err:
+                assert str(path) in str(err)
+
+
+def test_a_georeference_that_is_not_finite_is_refused(tmp_path):
+    path = geotiff(tmp_path / "nan.tif", np.zeros((4, 4), np.float32), float("nan"))
+    with pytest.raises(SceneImportError, match="georeference is not finite"):
+        read_raster(path)
