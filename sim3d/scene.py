@@ -255,7 +255,7 @@ class Scene:
             )
         try:
             dsm = np.load(folder / "dsm.npy", allow_pickle=False)
-        except (OSError, ValueError, EOFError) as err:
+        except Exception as err:  # a damaged header fails in numpy's parser, any type
             raise SceneError(
                 f"{folder / 'dsm.npy'} is damaged ({err}); rebuild or re-import the scene"
             ) from None

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -101,7 +100,7 @@ class FrameStore:
                     pred=data["pred"],
                     pose=data["pose"],
                 )
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        except Exception as err:  # zipfile, zlib and numpy's header parser raise many types
             raise FrameStoreError(
                 f"stored frame {path} is damaged ({err}); start the run over with --force"
             ) from None

@@ -36,7 +36,6 @@ import io
 import json
 import os
 import shutil
-import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -316,7 +315,7 @@ def read_arrays(path: Path) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
+    except Exception as err:  # zipfile, zlib and numpy's header parser raise many types
         raise RunFolderError(
             f"{path} is damaged ({err}); the run cannot be read from it. Restore the file, "
             "or start over with --force"

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import tomllib
-import zipfile
 from pathlib import Path
 
 import cv2
@@ -53,7 +52,7 @@ def load_map(path: str | os.PathLike) -> VoxelMap:
         raise MapError(f"no map file at {path}; write one with semial.mapping.save_map(vmap, path)")
     try:
         return _load_map(path)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+    except Exception as err:  # zipfile, zlib and numpy's header parser raise many types
         if isinstance(err, MapError):
             raise
         raise MapError(f"map file {path} is damaged ({err}); re-create it") from None

@@ -148,7 +148,7 @@ def _read_tiff(path: Path) -> Raster:
 
 
 def _georef(tags: dict, path: Path) -> GeoGrid | None:
-    keys = _geokeys(tags.get(TAG_GEOKEYS))
+    keys = _geokeys(tags.get(TAG_GEOKEYS), path)
     crs = ""
     if _KEY_PROJECTED_CRS in keys and keys[_KEY_PROJECTED_CRS] not in (0, 32767):
         crs = f"EPSG:{keys[_KEY_PROJECTED_CRS]}"
@@ -179,13 +179,18 @@ def _georef(tags: dict, path: Path) -> GeoGrid | None:
     return GeoGrid(float(x0), float(y0), float(sx), float(sy), crs)
 
 
-def _geokeys(values) -> dict[int, int]:
+def _geokeys(values, path: Path) -> dict[int, int]:
     """GeoKeyDirectory -> {key id: short value} (keys stored in other tags are skipped)."""
     if values is None:
         return {}
     v = [int(x) for x in values]
+    if len(v) < 4 or len(v) < 4 + 4 * v[3]:
+        raise SceneImportError(
+            f"{path} has a damaged GeoKeyDirectory (tag 34735: {len(v)} values for "
+            f"{v[3] if len(v) >= 4 else '?'} keys); re-export the file"
+        )
     out = {}
-    for k in range(v[3] if len(v) >= 4 else 0):
+    for k in range(v[3]):
         key, loc, _, val = v[4 + 4 * k : 8 + 4 * k]
         if loc == 0:
             out[key] = val

@@ -223,7 +223,7 @@ class PointCloudConfig:
     def __post_init__(self) -> None:
         if not self.paths:
             raise SceneImportError("no point cloud files given; pass one or more .las/.laz")
-        if self.gsd is not None and not self.gsd > 0:
+        if self.gsd is not None and not (math.isfinite(self.gsd) and self.gsd > 0):
             raise SceneImportError(f"gsd must be positive metres per cell, got {self.gsd}")
         if not 0 <= self.fill_radius_px <= 1000:  # a kernel of the radius is built
             raise SceneImportError(

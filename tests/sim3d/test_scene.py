@@ -132,6 +132,12 @@ def test_damaged_scene_files_name_the_file(tmp_path):
     with pytest.raises(SceneError, match=r"dsm.npy is damaged"):
         Scene.load(out)
     make_scene().save(out, force=True)
+    header = bytearray((out / "dsm.npy").read_bytes())
+    header[50] = ord("(")  # numpy's header parser then raises tokenize.TokenError
+    (out / "dsm.npy").write_bytes(bytes(header))
+    with pytest.raises(SceneError, match=r"dsm.npy is damaged"):
+        Scene.load(out)
+    make_scene().save(out, force=True)
     (out / "scene.toml").write_text("gsd = [")
     with pytest.raises(SceneError, match=r"scene.toml is damaged"):
         Scene.load(out)

@@ -321,3 +321,22 @@ def test_precision_auto_is_resolved_once_and_kept_on_resume(tmp_path, monkeypatc
         RunFolder.open(tmp_path / "run", fp32, resume=True, force=False)
     with RunFolder.open(tmp_path / "new", auto, resume=False, force=False) as new:
         assert new.config.precision == "float32"
+
+
+def test_a_flipped_bit_in_saved_arrays_is_named_never_a_traceback(tmp_path):
+    """zipfile, zlib and numpy's header parser raise many types for one flipped bit
+    (zlib.error, TokenError, NotImplementedError were found): all are the file's error."""
+    from semial.campaign.run_folder import read_arrays
+
+    good = tmp_path / "good.npz"
+    np.savez_compressed(good, labels=np.arange(600, dtype=np.uint8).reshape(20, 30))
+    data = good.read_bytes()
+    for k in range(len(data)):
+        bad = bytearray(data)
+        bad[k] ^= 1 << (k % 8)
+        path = tmp_path / "bad.npz"
+        path.write_bytes(bytes(bad))
+        try:
+            read_arrays(path)
+        except RunFolderError as err:
+            assert str(path) in str(err)

@@ -229,3 +229,5 @@ def test_damaged_headers_and_options_are_refused_before_memory_runs_out(tmp_path
         PointCloudConfig((coloured,), fill_radius_px=1_000_000)
     with pytest.raises(SceneImportError, match="seed must be"):
         PointCloudConfig((coloured,), seed=2**64)
+    with pytest.raises(SceneImportError, match="gsd must be positive"):
+        PointCloudConfig((coloured,), gsd=float("inf"))

@@ -206,3 +206,11 @@ def test_a_georeference_that_is_not_finite_is_refused(tmp_path):
     path = geotiff(tmp_path / "nan.tif", np.zeros((4, 4), np.float32), float("nan"))
     with pytest.raises(SceneImportError, match="georeference is not finite"):
         read_raster(path)
+
+
+def test_a_geokey_directory_shorter_than_it_claims_is_refused(tmp_path):
+    path = tmp_path / "geokeys.tif"
+    tags = [(34735, "H", 8, (1, 1, 0, 2, 1024, 0, 1, 1), False)]  # 2 keys, 1 written
+    tifffile.imwrite(path, np.zeros((4, 4), np.float32), extratags=tags)
+    with pytest.raises(SceneImportError, match="damaged GeoKeyDirectory"):
+        read_raster(path)
