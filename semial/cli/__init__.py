@@ -77,6 +77,17 @@ def main() -> None:
         typer.secho(f"error: {err}", fg="red", err=True)
         sys.exit(2)
     except OSError as err:
+        if err.errno == errno.ENAMETOOLONG and not _DEBUG["on"]:
+            # A path the file system cannot hold: the user's argument, never our bug.
+            name = str(err.filename or "")
+            short = name if len(name) <= 80 else f"{name[:40]}...{name[-20:]}"
+            typer.secho(
+                f"error: the path {short!r} ({len(name)} characters) is too long for the file "
+                "system; choose a shorter one",
+                fg="red",
+                err=True,
+            )
+            sys.exit(2)
         if err.errno not in (errno.ENOSPC, errno.EDQUOT) or _DEBUG["on"]:
             raise
         # A full disk outside semial's own writes (a library's file, a folder): still the

@@ -66,3 +66,15 @@ def test_entry_point_prints_errors_without_traceback(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+
+
+def test_a_path_too_long_for_the_file_system_is_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    long = tmp_path / ("a" * 300)  # names are at most 255 bytes on Linux file systems
+    cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke", "--out", str(long)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is too long for the file system" in lines[0]
