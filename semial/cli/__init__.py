@@ -69,6 +69,10 @@ def _options(
 def main() -> None:
     # Spinning OpenBLAS threads halve ray-casting speed; set before numpy is imported.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # A path that is not valid UTF-8 (a Linux file name may be any bytes) is echoed as
+    # escapes on a strict-UTF-8 terminal, as stderr does already, not a UnicodeEncodeError.
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(errors="backslashreplace")
     try:
         app()
     except UserError as err:

@@ -179,3 +179,17 @@ def test_report_and_viz_name_a_truncated_file_and_write_nothing(run, tmp_path, d
     assert_user_error(semial_cli("viz", copy, "--html", html), str(path), "damaged")
     assert_user_error(semial_cli("report", copy, "--out", out), str(path), "damaged")
     assert not html.exists() and not out.exists()
+
+
+def test_a_path_that_is_not_utf8_is_echoed_not_a_traceback(run, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    out = os.fsencode(tmp_path) + b"/caf\xe9"  # a Linux file name may be any bytes
+    cmd = [sys.executable.encode(), b"-m", b"semial", b"report", os.fsencode(run), b"--out", out]
+    env = dict(os.environ, PYTHONIOENCODING="utf-8:strict")
+    done = subprocess.run(cmd, env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode(errors="replace")
+    assert done.stdout.endswith(b"caf\\udce9/report.md\n")
+    assert os.path.isfile(out + b"/report.md")
