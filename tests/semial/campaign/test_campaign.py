@@ -355,6 +355,17 @@ def small_disk(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+def _one_error_line(cmd: list[str], **env: str) -> str:
+    """Run the CLI ``cmd`` (one thread); it must refuse with exit code 2 and exactly one
+    line on stderr, no traceback. Returns that line."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", **env)
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    return lines[0]
+
+
 def test_a_full_disk_is_one_line_and_resume_ends_as_the_uninterrupted_run(smoke_run, small_disk):
     out_ref, _ = smoke_run
     out = small_disk / "run"
@@ -363,16 +374,12 @@ def test_a_full_disk_is_one_line_and_resume_ends_as_the_uninterrupted_run(smoke_
     filler.write_bytes(b"\0" * (free - 3_000_000))  # the run folder needs ~10 MB
     cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke"]
     cmd += ["--planner", PLANNER, "--out", str(out), "--threads", "1", "--quiet"]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    full = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    lines = full.stderr.strip().splitlines()
-    assert full.returncode == 2, full.stderr
-    assert len(lines) == 1 and "Traceback" not in full.stderr, full.stderr
-    assert lines[0].startswith("error: no space left on the file system of ")
-    assert str(out) in lines[0]
+    line = _one_error_line(cmd)
+    assert line.startswith("error: no space left on the file system of ") and str(out) in line
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # no half-written file
 
     filler.unlink()  # space freed: the run continues where it stopped
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     subprocess.run([*cmd, "--resume"], env=env, check=True, capture_output=True)
     assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
 
@@ -388,19 +395,15 @@ def test_a_full_cache_disk_is_one_line_and_the_next_run_builds_the_entries(
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke"]
     cmd += ["--planner", PLANNER, "--out", str(out), "--threads", "1", "--quiet"]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", SEMIAL_CACHE=str(cache))
-    full = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    lines = full.stderr.strip().splitlines()
-    assert full.returncode == 2, full.stderr
-    assert len(lines) == 1 and "Traceback" not in full.stderr, full.stderr
-    assert lines[0].startswith("error: no space left on the file system of ")
-    assert str(cache) in lines[0]
+    line = _one_error_line(cmd, SEMIAL_CACHE=str(cache))
+    assert line.startswith("error: no space left on the file system of ") and str(cache) in line
     left = [p for p in cache.rglob("*") if p.is_file()]
     assert not [p for p in left if p.name.endswith(".tmp")]  # no half-written entry
     assert not [p for p in left if p.suffix in (".pt", ".npz")]  # no entry that a run trusts
 
     filler.unlink()  # space freed: the entries are built and the run goes on as usual
     again = [*cmd, "--resume"] if (out / "config.toml").is_file() else cmd
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", SEMIAL_CACHE=str(cache))
     subprocess.run(again, env=env, check=True, capture_output=True)
     assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
 
@@ -458,11 +461,7 @@ def test_a_damaged_file_is_named_in_one_line_and_nothing_changes(first_of_two, t
     _damage(out / name, how)
     before = sorted((p, p.read_bytes()) for p in out.rglob("*") if p.is_file())
     cmd = [sys.executable, "-m", "semial", "campaign", "--out", str(out), "--resume", "--quiet"]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    lines = done.stderr.strip().splitlines()
-    assert done.returncode == 2 and len(lines) == 1, done.stderr
-    assert str(out / name) in lines[0] and "Traceback" not in done.stderr
+    assert str(out / name) in _one_error_line(cmd)
     assert sorted((p, p.read_bytes()) for p in out.rglob("*") if p.is_file()) == before
 
 
