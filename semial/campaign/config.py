@@ -188,6 +188,11 @@ class EvaluationConfig:
     """Altitude of the test images, metres above the datum."""
     random_yaw: bool = False
     """Random yaw of the test views; False: north-up, as the mission's images."""
+    layout: Literal["random", "tiled"] = "random"
+    """``random``: ``num_images`` views at random poses (they overlap, and a few views can
+    hold most of a rare class); ``tiled``: every footprint of a grid of non-overlapping
+    north-up footprints that tiles the test area, so the test set's class mix is the
+    area's (``num_images`` and ``random_yaw`` are then not used)."""
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -232,6 +237,10 @@ class CampaignConfig:
     nadir poses over the flown area, fixed per seed and the same for every planner and
     strategy (the reference's fixed validation split); reported apart from the label cost
     of the collected images."""
+    validation_layout: Literal["random", "stratified"] = "random"
+    """Where the validation views lie: ``random`` poses, or ``stratified``: one view at a
+    random position in each cell of a near-square grid over the flown area, so that the
+    set spreads over the whole area (every district of a town) instead of clumping."""
     retrain: Literal["pretrained", "finetune"] = "pretrained"
     """``pretrained``: re-train from the pre-trained checkpoint after each mission (the
     reference); ``finetune``: continue from the current model."""

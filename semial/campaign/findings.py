@@ -5,24 +5,36 @@ of human-labelled images and pixels after each mission (``curves`` below). Outpu
 each finding the paper's claim, the measured number with its spread over seeds, and a
 verdict, computed by rules stated here so that a reader can check them:
 
+The rules were last set on 2026-12-23, before the runs on the ``places`` world that they
+judge (issue 29): spreads are sample standard deviations over seeds (ddof = 1; 0 for one
+seed), and a difference counts only where it exceeds the re-training noise
+(:data:`RETRAINING_NOISE`) or its own spread.
+
 1. *Map-based planners reach coverage's performance with about a third of the
-   human-labelled images (about 200 vs 600).* For each map-based planner with strategy
-   ``full``: the human images at which its mIoU first reaches the final mean mIoU of
-   ``coverage / full`` (linear interpolation between missions, per seed), divided by the
-   images coverage itself needs to first reach that level (mean over its seeds that reach
-   it; in the reference coverage's curve still rises at its end, so this is its final
-   count, but on a curve that is flat from its first missions on the final count would
-   credit any planner with coverage's wasted images). Reproduced when some map-based
-   planner's ratio (mean over seeds) is at most 0.5 and every seed reached the level;
-   partly when a ratio is below 1; else not.
+   human-labelled images (about 200 vs 600).* First: coverage's own gain, its final minus
+   its first mission's mean mIoU. Below twice the re-training noise the finding is *not
+   testable*: coverage's curve is flat, and any planner "reaches" its level with its first
+   images. Else, for each map-based planner with strategy ``full``: the human images at
+   which its mIoU first reaches the final mean mIoU of ``coverage / full`` (linear
+   interpolation between missions, per seed), divided by the images coverage itself
+   needs to first reach that level (mean over its seeds that reach it; in the reference
+   coverage's curve still rises at its end, so this is its final count, but on a curve
+   that flattens the final count would credit any planner with coverage's wasted
+   images). Reproduced when some map-based planner's ratio (mean over seeds) is at most
+   0.5, every seed reached the level and the ratio plus its spread is below 1; partly
+   when the saving exceeds its spread (ratio + spread < 1); else not.
 2. *Semi-supervised labels come close to fully supervised with about 0.5 % of the
    human-labelled pixels.* ``frontier / semi`` over ``frontier / full``: final mIoU ratio
    and human-pixel ratio. Reproduced when the mIoU ratio is at least 0.9 with at most 2 %
    of the pixels; partly when at least 0.8; else not.
 3. *Purely self-supervised training stops improving after about four missions.* The mean
    mIoU gain of ``frontier / self`` from its fourth mission to its last, against the same
-   gain of ``frontier / semi``. Reproduced when self gains at most 0.01 (or at most its
-   seed spread) while semi gains more; partly when self gains less than semi; else not.
+   gain of ``frontier / semi``. Self *stalls* when its gain is at most 0.01 or at most its
+   seed spread; semi *keeps improving* when its gain exceeds both twice the re-training
+   noise and its seed spread. Reproduced when self stalls while semi keeps improving (semi
+   merely losing less than self is not enough); partly when semi keeps improving and gains
+   more than self, though self does not stall, or when self stalls and no semi runs of
+   the same length exist to show that the world still rewards more data; else not.
 
 Read beside the first finding, the curves at equal images (:func:`against_coverage`): for
 each other ``... / full`` group, per seed, coverage's mIoU at the same seed (the same start)
@@ -48,15 +60,37 @@ __all__ = [
     "EffortToReach",
     "EqualImages",
     "Finding",
+    "RETRAINING_NOISE",
+    "RULES_SET",
     "against_coverage",
     "clicks_to_reach",
     "findings",
     "images_to_reach",
     "mean_spread",
     "miou_at_images",
+    "sample_std",
 ]
 
 MAP_BASED = ("local", "frontier", "optimisation", "sampling")
+
+RULES_SET = "2026-12-23"
+"""When the verdict rules below were last changed (before the runs they judge)."""
+
+RETRAINING_NOISE = 0.02
+"""Test-mIoU noise of one re-training: the standard deviation over training seeds of one
+training set and schedule (0.015-0.023 at the study's scale in
+``docs/results/retrain-speed/``), rounded up. The findings and the world gate
+(``scripts/world_gate.py``) count a difference only beyond about twice this."""
+
+
+def sample_std(values: np.ndarray, axis: int | None = None) -> np.ndarray | float:
+    """Sample standard deviation (ddof = 1) of the values along ``axis``; 0 where only one
+    value exists (one seed: no spread is measured)."""
+    values = np.asarray(values, float)
+    n = values.size if axis is None else values.shape[axis]
+    if n < 2:
+        return np.zeros_like(values.mean(axis=axis)) if axis is not None else 0.0
+    return values.std(axis=axis, ddof=1)
 
 
 @dataclass(frozen=True)
@@ -78,7 +112,7 @@ class Finding:
     claim: str
     measured: str
     verdict: str
-    """"reproduced", "partly", "not reproduced" or "not measured"."""
+    """"reproduced", "partly", "not reproduced", "not testable" or "not measured"."""
 
 
 def images_to_reach(images: np.ndarray, miou: np.ndarray, level: float) -> float:
@@ -110,7 +144,7 @@ def mean_spread(values: np.ndarray, fmt: str = ".3f") -> str:
     values = values[np.isfinite(values)]
     if not values.size:
         return "-"
-    return f"{values.mean():{fmt}} ± {values.std():{fmt.lstrip('+')}}"
+    return f"{values.mean():{fmt}} ± {sample_std(values):{fmt.lstrip('+')}}"
 
 
 def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.ndarray]]:
@@ -125,11 +159,18 @@ def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.nda
             needed[name] = np.array(
                 [images_to_reach(c.human_images[s], c.miou[s], level) for s in range(len(c.seeds))]
             )
+    cov_gain = coverage.miou[:, -1] - coverage.miou[:, 0]
+    if float(cov_gain.mean()) < 2 * RETRAINING_NOISE:
+        measured = (
+            f"coverage gains {mean_spread(cov_gain)} mIoU from its first mission to its last, "
+            f"below twice the re-training noise ({2 * RETRAINING_NOISE:.2f}): its curve is flat"
+        )
+        return Finding(claim, measured, "not testable"), needed
     # The seed with the highest final mIoU reaches the mean level, so this is finite.
     own = needed["coverage / full"]
     cov_images = float(own[np.isfinite(own)].mean())
     cov_final = float(coverage.human_images[:, -1].mean())
-    parts, best, all_reached = [], np.inf, False
+    parts, best, best_upper, all_reached = [], np.inf, np.inf, False
     for name, images in needed.items():
         if name.split(" / ")[0] not in MAP_BASED:
             continue
@@ -140,17 +181,24 @@ def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.nda
             f"coverage's {cov_images:.0f}; {reached}/{len(images)} seeds reached it)"
         )
         if reached:
-            mean_ratio = float(ratio[np.isfinite(ratio)].mean())
+            finite = ratio[np.isfinite(ratio)]
+            mean_ratio = float(finite.mean())
             if mean_ratio < best:
                 best, all_reached = mean_ratio, reached == len(images)
+                best_upper = mean_ratio + float(sample_std(finite))
     if not parts:
         return Finding(claim, "no map-based planner with strategy full", "not measured"), needed
     measured = (
         f"coverage's final mIoU {level:.3f} (after {cov_final:.0f} images), first reached after "
         f"{cov_images:.0f}; " + "; ".join(parts)
     )
+    saving = best_upper < 1  # the saving exceeds its spread
     verdict = (
-        "reproduced" if best <= 0.5 and all_reached else "partly" if best < 1 else "not reproduced"
+        "reproduced"
+        if best <= 0.5 and all_reached and saving
+        else "partly"
+        if saving
+        else "not reproduced"
     )
     return Finding(claim, measured, verdict), needed
 
@@ -187,13 +235,16 @@ def _third_finding(groups: dict[str, Curves]) -> Finding:
     if semi is not None and semi.miou.shape[1] == own.miou.shape[1]:
         semi_gain = semi.miou[:, -1] - semi.miou[:, 3]
         text += f", semi {mean_spread(semi_gain)}"
-    flat = gain.mean() <= max(0.01, gain.std())
-    beats = semi_gain is None or semi_gain.mean() > gain.mean()
+    stalls = gain.mean() <= max(0.01, sample_std(gain))
+    if semi_gain is None:
+        verdict = "partly" if stalls else "not reproduced"
+        return Finding(claim, text + " (no semi runs of the same length)", verdict)
+    improves = semi_gain.mean() > max(2 * RETRAINING_NOISE, sample_std(semi_gain))
     verdict = (
         "reproduced"
-        if flat and beats
+        if stalls and improves
         else "partly"
-        if semi_gain is not None and semi_gain.mean() > gain.mean()
+        if improves and semi_gain.mean() > gain.mean()
         else "not reproduced"
     )
     return Finding(claim, text, verdict)

@@ -1,7 +1,7 @@
 """Reports over run folders: the paper's figures, flown paths and markdown tables.
 
 Runs that share planner and strategy form one group; their seeds are aggregated per mission
-as the mean with the spread (standard deviation, a band) of mIoU and accuracy, against the
+as the mean with the spread (sample standard deviation, a band) of mIoU and accuracy, against the
 mean number of human-labelled images, of human-labelled pixels, of human seconds (the
 labelling cost model, ``labelling.cost``), and per mission. Tables: per group and mission;
 the human images each ``full`` group needs to reach the final mIoU of ``coverage / full``,
@@ -24,11 +24,13 @@ import numpy as np
 
 from semial.campaign.config import CampaignConfig
 from semial.campaign.findings import (
+    RULES_SET,
     Curves,
     against_coverage,
     clicks_to_reach,
     findings,
     mean_spread,
+    sample_std,
 )
 from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
@@ -103,7 +105,10 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
             )
             per_seed[key] = values
             table[key] = values.mean(0)
-            table[key + "_std"] = values.std(0)
+            table[key + "_std"] = sample_std(values, axis=0)
+        table["iou"] = np.array(  # (S, M, K); NaN where a row holds no per-class IoU
+            [[_class_ious(r.rows[m]) for m in range(n)] for r in members], float
+        )
         table["seeds"] = np.array([r.config.seed for r in members])
         table["curves"] = Curves(
             seeds=table["seeds"],
@@ -116,6 +121,54 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
         table["mission"] = np.arange(n, dtype=float) + 1
         out[name] = table
     return out
+
+
+def _class_ious(row: dict) -> list[float]:
+    """A row's per-class IoU (state.json keeps it, metrics.csv does not); NaN for a class
+    absent from the test images (None) and for every class when the row has none."""
+    ious = row.get("iou")
+    if not isinstance(ious, list):
+        return [np.nan] * _MAX_CLASSES
+    values = [np.nan if v is None else float(v) for v in ious[:_MAX_CLASSES]]
+    return values + [np.nan] * (_MAX_CLASSES - len(values))
+
+
+_MAX_CLASSES = 32
+"""Width of the per-class IoU arrays of the aggregate (more classes than any table has)."""
+
+
+def _class_table(agg: dict, names: list[str]) -> list[str]:
+    """Per group, at its last mission: each class's test IoU (mean ± spread over seeds) and
+    the mIoU over the classes other than clutter, where a rare class's swings between
+    re-trainings do not dominate."""
+    rows = {name: t["iou"][:, -1, : len(names)] for name, t in agg.items()}
+    rows = {name: v for name, v in rows.items() if np.isfinite(v).any()}
+    if not rows:
+        return []
+    keep = [i for i, n in enumerate(names) if n != "clutter"]
+    lines = [
+        "",
+        "## Test IoU per class at the last mission",
+        "",
+        "| planner / strategy | " + " | ".join(names) + " | mIoU without clutter |",
+        "| --- |" + " --- |" * (len(names) + 1),
+    ]
+    for name, iou in rows.items():
+        cells = [mean_spread(iou[:, k]) for k in range(len(names))]
+        without = np.nanmean(iou[:, keep], axis=1) if keep else np.full(len(iou), np.nan)
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {mean_spread(without)} |")
+    return lines
+
+
+def _class_names(runs: list[RunRecord]) -> list[str]:
+    """The classes' names, from the class mix a run recorded (else the Potsdam table)."""
+    for run in runs:
+        mixes = RunFolder(run.root, run.config).state().get("mixes") or {}
+        if "test_images" in mixes:
+            return list(mixes["test_images"])
+    from sim3d.classes import POTSDAM
+
+    return list(POTSDAM.names)
 
 
 def _curves(agg: dict, x_key: str, path: Path, xlabel: str, log_x: bool = False) -> Path:
@@ -215,7 +268,9 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
             reached = int(np.isfinite(images).sum())
             lines.append(f"| {name} | {mean_spread(images, '.0f')} | {reached}/{len(images)} |")
     lines += _equal_images_table(against_coverage(curves))
+    lines += _class_table(agg, _class_names(runs))
     lines += ["", "## The reference's findings", ""]
+    lines += [f"Verdict rules as set on {RULES_SET} (`semial/campaign/findings.py`).", ""]
     missions = {name: len(t["miou"]) for name, t in agg.items()}
     if len(set(missions.values())) > 1:
         # A partly finished sweep: "final" means a different mission in each group.

@@ -2,17 +2,18 @@
 renderer and planning context, the start, the held-out test set and the fixed validation
 set.
 
-Test set: ``evaluation.num_images`` nadir views at ``evaluation.altitude_m`` of the test
-area: a separate scene (``evaluation.scene``, e.g. another town of the same recipe, so that
-its districts and classes mix like the flown area's) or else the eastern strip of the
-campaign's scene, which is then not flown. Views lie wholly inside the area, north-up like
-the mission's images unless ``random_yaw``; their poses come from one fixed seed, so every
-run and planner is scored on the same images.
+Test set: nadir views at ``evaluation.altitude_m`` of the test area: a separate scene
+(``evaluation.scene``, e.g. another town of the same recipe, so that its districts and
+classes mix like the flown area's) or else the eastern strip of the campaign's scene, which
+is then not flown. ``layout = "random"``: ``num_images`` views wholly inside the area,
+north-up like the mission's images unless ``random_yaw``, their poses from one fixed seed,
+so every run and planner is scored on the same images; ``layout = "tiled"``: the
+non-overlapping footprints that tile the area, so the test pixels mix like the area's.
 
 Validation set: ``validation_images`` densely labelled nadir views of the flown area at the
-mission altitude, from a seed of the run's own, the same for every planner and strategy at
-that seed (the reference's fixed validation split); early stopping of the re-training
-reads it.
+mission altitude, at random poses or one per cell of a grid (``validation_layout``), from a
+seed of the run's own, the same for every planner and strategy at that seed (the
+reference's fixed validation split); early stopping of the re-training reads it.
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ from semial.mapping import VoxelMap
 from semial.planning import PlanningContext
 from semial.pretrain import random_poses, render_labelled_set
 from semial.training import LabelledSet
-from sim3d.camera import Intrinsics
+from sim3d.camera import Intrinsics, camera_pose
 from sim3d.recipes import resolve_scene
 from sim3d.render import Renderer
-from sim3d.scene import Scene
+from sim3d.scene import Scene, SceneError
 
-__all__ = ["TEST_SEED", "World", "class_mix"]
+__all__ = ["TEST_SEED", "World", "class_mix", "nadir_views", "stratified_views", "tiled_views"]
 
 TEST_SEED = 20_240_101
 """Seed of the test poses: the same test images for every run seed and planner."""
@@ -70,19 +71,23 @@ class World:
         )
         self.start = start_position(m.starts, config.seed, self.area.size_m, m.altitude_m)
         half = m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
-        poses = nadir_views(
-            self.test_area,
-            e.num_images,
-            e.altitude_m,
-            half,
-            np.random.default_rng(TEST_SEED),
-            e.random_yaw,
-        )
+        if e.layout == "tiled":
+            poses = tiled_views(self.test_area, e.altitude_m, 2 * half)
+        else:
+            poses = nadir_views(
+                self.test_area,
+                e.num_images,
+                e.altitude_m,
+                half,
+                np.random.default_rng(TEST_SEED),
+                e.random_yaw,
+            )
         frames = Renderer(self.test_area).render_many(poses, self.intrinsics)
         self.test_rgb = np.stack([f.rgb for f in frames])
         self.test_labels = np.stack([f.labels for f in frames])
         rng = np.random.default_rng([config.seed, VALIDATION_STREAM])
-        poses = nadir_views(self.area, config.validation_images, m.altitude_m, half, rng, False)
+        views = stratified_views if config.validation_layout == "stratified" else nadir_views
+        poses = views(self.area, config.validation_images, m.altitude_m, half, rng, False)
         self.validation: LabelledSet = render_labelled_set(
             self.area, poses, self.intrinsics, self.renderer
         )
@@ -127,3 +132,47 @@ def nadir_views(
         margin_m=min(half_footprint_m, 0.45 * min(scene.size_m)),
         random_yaw=random_yaw,
     )
+
+
+def tiled_views(scene: Scene, altitude_m: float, footprint_m: float) -> np.ndarray:
+    """(n, 4, 4) north-up nadir poses whose square footprints of side ``footprint_m`` tile
+    ``scene`` without overlap: as many whole footprints as fit along each axis, the grid
+    centred (the uncovered margin, under one footprint, split between both edges), row by
+    row from the south-west; each at least 5 m above the surface under it."""
+    sx, sy = scene.size_m
+    nx, ny = int(sx // footprint_m), int(sy // footprint_m)
+    if nx < 1 or ny < 1:
+        raise SceneError(
+            f"scene {scene.name!r} of {sx:.0f} x {sy:.0f} m holds no whole footprint of "
+            f"{footprint_m:g} m; use a larger test area or a lower altitude"
+        )
+    xs = (sx - nx * footprint_m) / 2 + footprint_m * (np.arange(nx) + 0.5)
+    ys = (sy - ny * footprint_m) / 2 + footprint_m * (np.arange(ny) + 0.5)
+    x, y = (a.ravel() for a in np.meshgrid(xs, ys))
+    z = np.maximum(altitude_m, scene.height_at(x, y) + 5.0)
+    return np.stack([camera_pose(*v) for v in zip(x, y, z, strict=True)])
+
+
+def stratified_views(
+    scene: Scene,
+    n: int,
+    altitude_m: float,
+    half_footprint_m: float,
+    rng: np.random.Generator,
+    random_yaw: bool = False,
+) -> np.ndarray:
+    """(n, 4, 4) nadir poses at ``altitude_m``, one at a random position inside each of
+    ``n`` cells of a k x k grid (k = ceil(sqrt(n)); ``n`` of its cells drawn at random
+    where n < k * k) over ``scene`` less a margin of ``half_footprint_m``, so the views
+    spread over the whole area; north-up unless ``random_yaw``."""
+    sx, sy = scene.size_m
+    margin = min(half_footprint_m, 0.45 * min(sx, sy))
+    k = math.ceil(math.sqrt(n))
+    cells = np.sort(rng.permutation(k * k)[:n])
+    cx, cy = cells % k, cells // k
+    wx, wy = (sx - 2 * margin) / k, (sy - 2 * margin) / k
+    x = margin + (cx + rng.uniform(0, 1, n)) * wx
+    y = margin + (cy + rng.uniform(0, 1, n)) * wy
+    yaw = rng.uniform(-180, 180, n) if random_yaw else np.zeros(n)
+    z = np.maximum(altitude_m, scene.height_at(x, y) + 5.0)
+    return np.stack([camera_pose(*v) for v in zip(x, y, z, yaw, strict=True)])

@@ -8,6 +8,7 @@ from semial.campaign.findings import (
     findings,
     images_to_reach,
     miou_at_images,
+    sample_std,
 )
 
 
@@ -58,9 +59,36 @@ def test_first_finding_counts_the_images_coverage_itself_needs_to_reach_its_leve
     (first, *_), needed = findings(groups)
     assert needed["coverage / full"] == pytest.approx([40.0])
     assert needed["frontier / full"] == pytest.approx([50.0])
-    assert "frontier / full: 50 ± 0 images (1.25 ± 0.00 of coverage's 40" in first.measured
-    assert "(after 120 images), first reached after 40" in first.measured
+    # coverage gains nothing from its first mission to its last: the claim cannot be tested
+    assert first.verdict == "not testable"
+    assert "coverage gains 0.000 ± 0.000 mIoU" in first.measured
+    assert "below twice the re-training noise (0.04)" in first.measured
+
+
+def test_first_finding_counts_images_on_a_rising_coverage_curve():
+    groups = {
+        "coverage / full": curves([[40, 80, 120]], [[0.5, 0.58, 0.6]]),
+        "frontier / full": curves([[25, 50, 75]], [[0.55, 0.6, 0.61]]),
+    }
+    (first, *_), needed = findings(groups)
+    assert needed["coverage / full"] == pytest.approx([120.0])
+    assert needed["frontier / full"] == pytest.approx([50.0])
+    assert "(after 120 images), first reached after 120" in first.measured
+    assert first.verdict == "reproduced"
+
+
+def test_first_finding_is_partly_only_when_the_saving_exceeds_its_spread():
+    coverage = curves([[50, 100], [50, 100]], [[0.4, 0.6], [0.4, 0.6]])
+    # frontier reaches 0.6 after 80 and 110 images: ratios 0.8 and 1.1, mean 0.95 < 1 but
+    # 0.95 + 0.21 (sample std) >= 1: no saving beyond the spread
+    noisy = curves([[40, 80], [55, 110]], [[0.5, 0.6], [0.5, 0.6]])
+    (first, *_), _ = findings({"coverage / full": coverage, "frontier / full": noisy})
+    assert "0.95 ± 0.21 of coverage's 100" in first.measured
     assert first.verdict == "not reproduced"
+    # ratios 0.8 and 0.9: 0.85 + 0.07 < 1
+    steady = curves([[40, 80], [45, 90]], [[0.5, 0.6], [0.5, 0.6]])
+    (first, *_), _ = findings({"coverage / full": coverage, "frontier / full": steady})
+    assert first.verdict == "partly"
 
 
 def test_first_finding_not_reproduced_when_no_planner_beats_coverage():
@@ -76,7 +104,7 @@ def test_second_and_third_findings():
     full = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.5, 0.5, 0.5]])
     semi = curves(
         [[10, 20, 30, 40, 50, 60]],
-        [[0.3, 0.38, 0.42, 0.44, 0.47, 0.48]],
+        [[0.3, 0.38, 0.42, 0.44, 0.47, 0.50]],
         pixels=[[250, 500, 750, 1000, 1250, 1500]],
     )
     own = curves([[0] * 6], [[0.2, 0.25, 0.28, 0.30, 0.30, 0.305]], pixels=[[0] * 6])
@@ -84,10 +112,33 @@ def test_second_and_third_findings():
         {"frontier / full": full, "frontier / semi": semi, "frontier / self": own}
     )
     second, third = results[1], results[2]
-    assert "(ratio 0.96)" in second.measured and "0.06 % of the human pixels" in second.measured
+    assert "(ratio 1.00)" in second.measured and "0.06 % of the human pixels" in second.measured
     assert second.verdict == "reproduced"
-    assert "self gains 0.005 ± 0.000" in third.measured and "semi 0.040" in third.measured
+    assert "self gains 0.005 ± 0.000" in third.measured and "semi 0.060" in third.measured
     assert third.verdict == "reproduced"
+
+
+def test_third_finding_needs_semi_to_keep_improving_not_merely_to_lose_less():
+    semi = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.50, 0.49, 0.48]])
+    own = curves([[0] * 6], [[0.2, 0.25, 0.28, 0.30, 0.27, 0.25]])
+    results, _ = findings({"frontier / semi": semi, "frontier / self": own})
+    assert "self gains -0.050" in results[2].measured and "semi -0.020" in results[2].measured
+    assert results[2].verdict == "not reproduced"
+    # semi gains 0.03, within twice the re-training noise: it does not keep improving
+    semi = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.50, 0.52, 0.53]])
+    results, _ = findings({"frontier / semi": semi, "frontier / self": own})
+    assert results[2].verdict == "not reproduced"
+    # without semi runs a stalled self is at most partly reproduced
+    results, _ = findings({"frontier / self": own})
+    assert results[2].verdict == "partly" and "no semi runs" in results[2].measured
+
+
+def test_spreads_are_sample_standard_deviations():
+    assert sample_std(np.array([0.2, 0.4])) == pytest.approx(0.1414, abs=1e-4)
+    assert sample_std(np.array([0.5])) == 0.0
+    per_mission = sample_std(np.array([[0.2, 1.0], [0.4, 1.0]]), axis=0)
+    assert per_mission == pytest.approx([0.1414, 0.0], abs=1e-4)
+    assert sample_std(np.array([[0.2, 0.3]]), axis=0) == pytest.approx([0.0, 0.0])
 
 
 def test_missing_groups_are_not_measured():

@@ -66,7 +66,7 @@ def test_report_aggregates_seeds_per_mission(runs, tmp_path):
         # mean and (population) standard deviation over seeds 0 and 1; these runs predate
         # the clicks and seconds columns
         "| coverage / semi | 0 | 1 | 4.0 | 800 | - | - | 0.125 ± 0.000 | 0.250 ± 0.000 | 0.500 |",
-        "| frontier / semi | 0 | 2 | 6.0 | 2000 | - | - | 0.300 ± 0.100 | 0.600 ± 0.100 | 0.200 |",
+        "| frontier / semi | 0 | 2 | 6.0 | 2000 | - | - | 0.300 ± 0.141 | 0.600 ± 0.141 | 0.200 |",
     ]
     assert lines[2] == "Runs: f0, f1, c0, empty"
     # the runs table: schedule and budget, steps per mission and how many ended at the
@@ -164,3 +164,28 @@ def test_full_runs_are_compared_with_coverage_at_equal_images(tmp_path):
         "Groups reach different missions (coverage / full 2, frontier / full 2, local / full 1):"
         " their finals do not compare." in lines
     )
+
+
+def test_report_shows_per_class_iou_and_miou_without_clutter(tmp_path):
+    names = ["impervious", "building", "low_vegetation", "tree", "car", "clutter"]
+    runs = []
+    for seed, ious in ((0, [0.8, 0.7, 0.6, 0.5, 0.4, 0.1]), (1, [0.6, 0.7, 0.6, 0.5, 0.2, None])):
+        config = with_overrides(campaign_preset("smoke"), {"seed": seed})
+        run = RunFolder.open(tmp_path / f"s{seed}", config, resume=False, force=False)
+        row = {c: 0 for c in METRICS_COLUMNS} | {"mission": 0, "planner": "frontier"}
+        row |= {"strategy": "semi", "seed": seed, "miou": 0.5, "iou": ious}
+        run.commit_mission(row)
+        run.close()
+        runs.append(run.root)
+    lines = write_report(runs, tmp_path / "report").read_text().splitlines()
+    head = lines.index("## Test IoU per class at the last mission")
+    assert lines[head + 2] == "| planner / strategy | " + " | ".join(names) + (
+        " | mIoU without clutter |"
+    )
+    # impervious 0.8, 0.6: mean 0.7, sample std 0.141; clutter absent from seed 1's images;
+    # without clutter: seed 0 (0.8+0.7+0.6+0.5+0.4)/5 = 0.6, seed 1 0.52
+    assert lines[head + 4] == (
+        "| frontier / semi | 0.700 ± 0.141 | 0.700 ± 0.000 | 0.600 ± 0.000 | 0.500 ± 0.000 | "
+        "0.300 ± 0.141 | 0.100 ± 0.000 | 0.560 ± 0.057 |"
+    )
+    assert any(line.startswith("Verdict rules as set on 2026-12-23") for line in lines)

@@ -65,3 +65,47 @@ def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
     assert cfg.steps_per_epoch == config.validate_every and cfg.patience == config.patience
     semi = with_overrides(config, {"labelling": {"strategy": "semi"}})
     assert _train_config(semi, seed=7) == cfg
+
+
+def flat_scene(size_px=400, gsd=0.5):
+    from sim3d.classes import POTSDAM
+    from sim3d.scene import Scene
+
+    n = size_px
+    return Scene(
+        np.zeros((n, n, 3), np.uint8),
+        np.zeros((n, n), np.float32),
+        np.zeros((n, n), np.uint8),
+        gsd,
+        POTSDAM,
+        "flat",
+        {},
+    )
+
+
+def test_tiled_views_tile_the_area_without_overlap():
+    from semial.campaign.world import tiled_views
+
+    scene = flat_scene()  # 200 x 200 m
+    poses = tiled_views(scene, 30.0, 60.0)
+    xy = poses[:, :2, 3]
+    assert len(poses) == 9  # 3 x 3 footprints of 60 m; 20 m of margin split 10 / 10
+    assert sorted(set(np.round(xy[:, 0], 6))) == pytest.approx([40.0, 100.0, 160.0])
+    assert sorted(set(np.round(xy[:, 1], 6))) == pytest.approx([40.0, 100.0, 160.0])
+    assert np.allclose(poses[:, 2, 3], 30.0)
+    with pytest.raises(Exception, match="holds no whole footprint"):
+        tiled_views(scene, 30.0, 250.0)
+
+
+def test_stratified_views_put_one_view_in_each_grid_cell():
+    from semial.campaign.world import stratified_views
+
+    scene = flat_scene()
+    poses = stratified_views(scene, 9, 30.0, 10.0, np.random.default_rng(0))
+    xy = poses[:, :2, 3]
+    cells = {(int((x - 10) // 60), int((y - 10) // 60)) for x, y in xy}  # 180 m / 3 cells
+    assert cells == {(i, j) for i in range(3) for j in range(3)}
+    seven = stratified_views(scene, 7, 30.0, 10.0, np.random.default_rng(0))
+    again = stratified_views(scene, 7, 30.0, 10.0, np.random.default_rng(0))
+    assert len(seven) == 7 and np.array_equal(seven, again)
+    assert len({(int((x - 10) // 60), int((y - 10) // 60)) for x, y in seven[:, :2, 3]}) == 7
