@@ -138,9 +138,9 @@ def tiled_views(scene: Scene, altitude_m: float, footprint_m: float) -> np.ndarr
     """(n, 4, 4) north-up nadir poses whose square footprints of side ``footprint_m`` tile
     ``scene`` without overlap: as many whole footprints as fit along each axis, the grid
     centred (the uncovered margin, under one footprint, split between both edges), row by
-    row from the south-west; each at least 5 m above the surface under it."""
+    row; each at least 5 m above the surface under it."""
     sx, sy = scene.size_m
-    nx, ny = int(sx // footprint_m), int(sy // footprint_m)
+    nx, ny = int(sx / footprint_m + 1e-9), int(sy / footprint_m + 1e-9)
     if nx < 1 or ny < 1:
         raise SceneError(
             f"scene {scene.name!r} of {sx:.0f} x {sy:.0f} m holds no whole footprint of "

@@ -1,0 +1,296 @@
+"""The learning-curve gate of a study world (issue 29), pre-registered: does more data, and
+data from more places, still pay on this world?
+
+The study network is re-trained as the study re-trains it (from its pre-trained model, the
+campaign's re-training config: plateau schedule, early stopping on the validation set) on
+N densely labelled nadir views of the flown town at the mission altitude:
+
+- ``spread``: N views at random over the whole town (nested: the 40 are the first 40 of
+  the 160, which are the first 160 of the 320);
+- ``clustered``: the first N views of coverage's lawnmower from the corner nearest the
+  campaign's start (lanes one footprint less the overlap apart, a view every
+  ``max_speed * stream_interval`` metres along them), as coverage's first mission sees
+  the town: one contiguous strip.
+
+Each at two training seeds, scored on the preset's test town. The gate's own evaluation,
+the same for every world it judges so that only the world differs: the test set tiles the
+test town with non-overlapping footprints, and the validation set is 49 views, one per
+cell of a 7 x 7 grid over the flown town.
+
+The world passes when, in means over the training seeds,
+
+    spread(160) - spread(40)    >= 0.04 mIoU   (more data keeps paying), and
+    spread(40)  - clustered(40) >= 0.03 mIoU   (where the data comes from matters),
+
+about twice the re-training noise (``semial.campaign.findings.RETRAINING_NOISE``).
+These settings and thresholds were committed before the gate's first run on any world;
+they are not tuned. ``--capacity`` adds one run of the paper's full-width network on
+400 px views at N = 320 (its own pre-training), to tell the network's capacity apart from
+the world's: if it gains much over the study network at 320 views, the study network is
+what saturates.
+
+Resumable: one JSON line per training is appended to ``--out`` as it finishes, and a
+rerun skips the trainings already there; ``gate.md`` beside it is rewritten with the
+table and the verdict after every line. One torch thread.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/world_gate.py --preset study \\
+        --out docs/results/world/study/gate.jsonl [--set KEY=VALUE ...] [--capacity]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from semial.campaign.campaign import _evaluate, _train_config
+from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
+from semial.campaign.findings import RETRAINING_NOISE, sample_std
+from semial.campaign.protocol import nearest_corner
+from semial.campaign.world import World, nadir_views
+from semial.cli.common import parse_sets
+from semial.model import load_checkpoint
+from semial.model.device import resolve_precision
+from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower
+from semial.pretrain import render_labelled_set
+from semial.provenance import git_state
+from semial.training import train
+
+SPREAD_SIZES = (40, 160, 320)
+"""Training-set sizes of the spread views."""
+CLUSTERED_SIZES = (40,)
+"""Training-set sizes of the clustered views."""
+TRAIN_SEEDS = (1, 2)
+"""Training seeds (batch order, dropout) of every training."""
+POSE_SEED = 29
+"""Seed of the spread views' positions (the same for every world and training seed)."""
+CAPACITY_SIZE = 320
+"""Training-set size of the ``--capacity`` run."""
+MORE_DATA_PAYS = 0.04
+"""Least spread(160) - spread(40), mIoU."""
+PLACE_MATTERS = 0.03
+"""Least spread(40) - clustered(40), mIoU."""
+GATE_EVALUATION = {
+    "evaluation": {"layout": "tiled"},
+    "validation_images": 49,
+    "validation_layout": "stratified",
+}
+"""The gate's evaluation, the same on every world (see the module docstring)."""
+
+
+def gate_config(preset: str, sets: dict) -> CampaignConfig:
+    """The preset with the command line's ``--set`` values and the gate's evaluation."""
+    config = with_overrides(with_overrides(campaign_preset(preset), sets), GATE_EVALUATION)
+    return replace(config, precision=resolve_precision(config.precision, torch.device("cpu")))
+
+
+def capacity_config(config: CampaignConfig) -> CampaignConfig:
+    """``config`` with the paper's full-width network on 400 px views, pre-trained on
+    400 px crops."""
+    return with_overrides(
+        config,
+        {"model": "paper", "mission": {"image_size": 400}, "pretrain": {"crop_size": 400}},
+    )
+
+
+def spread_poses(world: World, config: CampaignConfig, n: int) -> np.ndarray:
+    """(n, 4, 4) nadir views at random over the flown area, mission altitude, north-up."""
+    m = config.mission
+    half = m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
+    rng = np.random.default_rng([POSE_SEED, 0])
+    return nadir_views(world.area, n, m.altitude_m, half, rng, False)
+
+
+def clustered_poses(world: World, config: CampaignConfig, n: int) -> np.ndarray:
+    """(n, 4, 4) the first ``n`` views of a lawnmower from the corner nearest the start:
+    lanes a footprint less coverage's overlap apart, a view every ``max_speed *
+    stream_interval`` metres along them (coverage's image stream)."""
+    from sim3d.camera import camera_pose
+
+    m, cov = config.mission, CoverageConfig()
+    footprint = 2 * m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
+    step = config.flight.max_speed_mps * m.stream_interval_s
+    sx, sy = world.area.size_m
+    lanes = [lane_positions(0, s, footprint, footprint * (1 - cov.overlap)) for s in (sx, sy)]
+    along = [lane_positions(0, s, footprint, step) for s in (sx, sy)]
+    xs, ys = (along[0], lanes[1]) if cov.orientation == "x" else (lanes[0], along[1])
+    xy = lawnmower(xs, ys, cov.orientation, nearest_corner(world.start[:2], (sx, sy)))[:n]
+    if len(xy) < n:
+        raise SystemExit(f"the lawnmower has only {len(xy)} views, {n} asked for")
+    z = np.maximum(m.altitude_m, world.area.height_at(xy[:, 0], xy[:, 1]) + 5.0)
+    return np.stack([camera_pose(x, y, h) for (x, y), h in zip(xy, z, strict=True)])
+
+
+def trainings(capacity: bool) -> list[dict]:
+    """Every training of the gate as (variant, images, train_seed, model) keys."""
+    out = [
+        dict(variant=v, images=n, train_seed=s, model="study")
+        for v, sizes in (("spread", SPREAD_SIZES), ("clustered", CLUSTERED_SIZES))
+        for n in sizes
+        for s in TRAIN_SEEDS
+    ]
+    if capacity:
+        out.append(dict(variant="spread", images=CAPACITY_SIZE, train_seed=1, model="paper"))
+    return out
+
+
+def key_of(row: dict) -> tuple:
+    return (row["variant"], row["images"], row["train_seed"], row["model"])
+
+
+def read_rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def mean_of(rows: list[dict], variant: str, images: int) -> tuple[float, float, int]:
+    """Mean, sample spread and count of the study network's test mIoU of one cell."""
+    values = [
+        r["miou"]
+        for r in rows
+        if (r["variant"], r["images"], r["model"]) == (variant, images, "study")
+    ]
+    if not values:
+        return math.nan, math.nan, 0
+    return float(np.mean(values)), float(sample_std(np.array(values))), len(values)
+
+
+def verdict(rows: list[dict]) -> dict:
+    """The two gate terms, each with its threshold and whether it is met; ``passes`` None
+    while a term lacks its runs."""
+    s40, s160 = mean_of(rows, "spread", 40)[0], mean_of(rows, "spread", 160)[0]
+    c40 = mean_of(rows, "clustered", 40)[0]
+    terms = {
+        "more data pays: spread(160) - spread(40)": (s160 - s40, MORE_DATA_PAYS),
+        "place matters: spread(40) - clustered(40)": (s40 - c40, PLACE_MATTERS),
+    }
+    out = {name: (value, least, value >= least) for name, (value, least) in terms.items()}
+    measured = all(np.isfinite(v) for v, _, _ in out.values())
+    return {"terms": out, "passes": all(ok for _, _, ok in out.values()) if measured else None}
+
+
+def markdown(rows: list[dict], world: str) -> str:
+    lines = [
+        f"# World gate: {world}",
+        "",
+        "Written by `scripts/world_gate.py` (its docstring holds the protocol); test mIoU on the",
+        "tiled test set, mean ± sample spread over the training seeds.",
+        "",
+        "| views | N | network | training seeds | test mIoU | mIoU per seed | steps | "
+        "train time (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    cells = sorted({(r["variant"], r["images"], r["model"]) for r in rows})
+    for variant, n, model in cells:
+        mine = [r for r in rows if (r["variant"], r["images"], r["model"]) == (variant, n, model)]
+        mine.sort(key=lambda r: r["train_seed"])
+        values = np.array([r["miou"] for r in mine])
+        lines.append(
+            f"| {variant} | {n} | {model} | {', '.join(str(r['train_seed']) for r in mine)} | "
+            f"{values.mean():.3f} ± {sample_std(values):.3f} | "
+            f"{', '.join(f'{v:.3f}' for v in values)} | "
+            f"{', '.join(str(r['steps']) for r in mine)} | "
+            f"{', '.join(str(round(r['train_s'])) for r in mine)} |"
+        )
+    v = verdict(rows)
+    lines += ["", "| gate term | measured | at least | met |", "| --- | --- | --- | --- |"]
+    for name, (value, least, ok) in v["terms"].items():
+        shown = f"{value:+.3f}" if np.isfinite(value) else "not yet run"
+        lines.append(f"| {name} | {shown} | {least:.2f} | {'yes' if ok else 'no'} |")
+    result = {None: "not decided yet", True: "passes", False: "fails"}[v["passes"]]
+    lines += ["", f"The world **{result}** the gate (re-training noise {RETRAINING_NOISE})."]
+    per_class = [r for r in rows if r["model"] == "study"]
+    if per_class and "class_names" in per_class[0]:
+        names = per_class[0]["class_names"]
+        lines += ["", "| views | N | " + " | ".join(names) + " |"]
+        lines += ["| --- | --- |" + " --- |" * len(names)]
+        for variant, n, model in cells:
+            if model != "study":
+                continue
+            iou = np.array(
+                [
+                    [np.nan if x is None else x for x in r["iou"]]
+                    for r in rows
+                    if (r["variant"], r["images"], r["model"]) == (variant, n, model)
+                ],
+                float,
+            )
+            lines.append(
+                f"| {variant} | {n} | " + " | ".join(f"{x:.3f}" for x in np.nanmean(iou, 0)) + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", default="study", help="campaign preset of the world")
+    parser.add_argument("--set", action="append", default=[], help="config KEY=VALUE")
+    parser.add_argument("--out", type=Path, required=True, help="JSON-lines file to append to")
+    parser.add_argument("--capacity", action="store_true", help="add the full-width run")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    config = gate_config(args.preset, parse_sets(args.set))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    done = {key_of(r) for r in read_rows(args.out)}
+    todo = [t for t in trainings(args.capacity) if key_of(t) not in done]
+    worlds: dict[str, tuple[CampaignConfig, World]] = {}
+    for job in todo:
+        cfg = config if job["model"] == "study" else capacity_config(config)
+        if job["model"] not in worlds:
+            worlds[job["model"]] = (cfg, World(cfg))
+        cfg, world = worlds[job["model"]]
+        m = cfg.mission
+        draw = spread_poses if job["variant"] == "spread" else clustered_poses
+        poses = draw(world, cfg, max(SPREAD_SIZES) if draw is spread_poses else job["images"])
+        data = render_labelled_set(world.area, poses[: job["images"]], world.intrinsics)
+        base = cfg.pretrain.checkpoint(
+            cfg.model, m.image_size, m.fov_deg, progress=False, precision=cfg.precision
+        )
+        model = load_checkpoint(base, num_classes=world.scene.classes.num_classes).model
+        start = time.perf_counter()
+        result = train(model, data, world.validation, _train_config(cfg, job["train_seed"]))
+        trained = time.perf_counter()
+        scores = _evaluate(cfg, world, model)
+        row = dict(
+            job,
+            scene=cfg.scene,
+            test_scene=cfg.evaluation.scene,
+            preset=args.preset,
+            sets=args.set,
+            image_size=m.image_size,
+            precision=cfg.precision,
+            steps=result.steps,
+            stopped_early=result.stopped_early,
+            best_val_miou=round(result.best_val_miou, 4),
+            miou=round(scores["miou"], 4),
+            accuracy=round(scores["accuracy"], 4),
+            iou=[None if v != v else round(v, 4) for v in scores["iou"]],
+            class_names=list(world.scene.classes.names),
+            test_images=len(world.test_rgb),
+            validation_images=len(world.validation),
+            train_s=round(trained - start, 1),
+            test_s=round(time.perf_counter() - trained, 1),
+            commit=git_state()[0],
+            dirty=git_state()[1],
+            cpu=platform.processor() or platform.machine(),
+        )
+        print(json.dumps(row), flush=True)
+        with args.out.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        (args.out.parent / "gate.md").write_text(markdown(read_rows(args.out), config.scene))
+    rows = read_rows(args.out)
+    if rows:
+        (args.out.parent / "gate.md").write_text(markdown(rows, config.scene))
+        print(markdown(rows, config.scene))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""Tests of scripts/world_gate.py on the smoke world with tiny training sets: every
+training of the protocol runs once, a rerun resumes instead of re-training, the views are
+what the protocol says, and the verdict follows the pre-registered thresholds."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("world_gate", ROOT / "scripts" / "world_gate.py")
+gate = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(gate)
+
+
+def test_the_thresholds_are_the_pre_registered_ones():
+    assert (gate.MORE_DATA_PAYS, gate.PLACE_MATTERS) == (0.04, 0.03)
+    assert gate.SPREAD_SIZES == (40, 160, 320) and gate.CLUSTERED_SIZES == (40,)
+    assert gate.TRAIN_SEEDS == (1, 2)
+    keys = [gate.key_of(t) for t in gate.trainings(capacity=True)]
+    assert len(keys) == 9 and keys[-1] == ("spread", 320, 1, "paper")
+
+
+def rows_of(cells):
+    return [
+        dict(variant=v, images=n, train_seed=s, model="study", miou=x, steps=100, train_s=9.0)
+        for (v, n), values in cells.items()
+        for s, x in enumerate(values, start=1)
+    ]
+
+
+def test_verdict_needs_both_terms():
+    passing = rows_of(
+        {("spread", 40): [0.50, 0.52], ("spread", 160): [0.56, 0.56], ("clustered", 40): [0.47]}
+    )
+    v = gate.verdict(passing)
+    assert v["passes"] is True
+    (more, _, ok_more), (place, _, ok_place) = v["terms"].values()
+    assert more == pytest.approx(0.05) and ok_more and place == pytest.approx(0.04) and ok_place
+    flat = rows_of(
+        {("spread", 40): [0.50, 0.52], ("spread", 160): [0.53, 0.53], ("clustered", 40): [0.40]}
+    )
+    assert gate.verdict(flat)["passes"] is False  # +0.02 < 0.04
+    assert gate.verdict(rows_of({("spread", 40): [0.5]}))["passes"] is None
+    text = gate.markdown(flat, "tiny")
+    assert "| more data pays: spread(160) - spread(40) | +0.020 | 0.04 | no |" in text
+    assert "The world **fails** the gate" in text
+
+
+@pytest.mark.slow
+def test_a_tiny_gate_runs_every_training_once_and_resumes(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(gate, "SPREAD_SIZES", (4, 8))
+    monkeypatch.setattr(gate, "CLUSTERED_SIZES", (4,))
+    monkeypatch.setattr(gate, "TRAIN_SEEDS", (1,))
+    monkeypatch.setattr(gate, "GATE_EVALUATION", {**gate.GATE_EVALUATION, "validation_images": 4})
+    out = tmp_path / "gate" / "gate.jsonl"
+    argv = ["world_gate.py", "--preset", "smoke", "--out", str(out)]
+    argv += ["--set", "retrain_steps=20", "--set", "evaluation.test_fraction=0.45"]
+    monkeypatch.setattr(sys, "argv", argv)
+    gate.main()
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [gate.key_of(r) for r in rows] == [
+        ("spread", 4, 1, "study"),
+        ("spread", 8, 1, "study"),
+        ("clustered", 4, 1, "study"),
+    ]
+    for r in rows:
+        assert 0 < r["miou"] <= 1 and 0 < r["steps"] <= 20 and r["validation_images"] == 4
+        assert r["scene"] == "smoke" and len(r["iou"]) == len(r["class_names"]) == 6
+    # smoke's test area is then the eastern strip of 54 x 120 m; 96 px views at 25 m cover
+    # 50 m: one column of 2 non-overlapping tiles
+    assert rows[0]["test_images"] == 2
+    assert (out.parent / "gate.md").read_text().startswith("# World gate: smoke")
+    mtime = out.stat().st_mtime_ns
+    gate.main()  # everything is there: nothing is trained again
+    assert out.stat().st_mtime_ns == mtime
+    assert "| spread | 8 | study | 1 |" in capsys.readouterr().out
+
+
+def test_clustered_views_are_coverages_first_lane_and_spread_views_are_nested():
+    from semial.campaign.world import World
+
+    config = gate.gate_config("smoke", {"evaluation": {"test_fraction": 0.45}})
+    world = World(config)
+    clustered = gate.clustered_poses(world, config, 6)[:, :2, 3]
+    # smoke flies at 25 m with 90 degrees: 50 m footprints over a 66 m wide area; the lane
+    # starts at the corner nearest the start and takes a view every 2 m/s * 6 s = 12 m
+    # (less, to fit the lane): 3 views, then the next lane at most 40 m (80 %) away
+    first, second = clustered[:3], clustered[3:]
+    assert np.allclose(first[:, 1], first[0, 1]) and np.allclose(second[:, 1], second[0, 1])
+    assert np.all(np.abs(np.diff(first[:, 0])) <= 12.0 + 1e-9)
+    assert 0 < abs(first[0, 1] - second[0, 1]) <= 40.0
+    assert np.allclose(second[:, 0], first[::-1, 0])  # boustrophedon
+    start = world.start[:2]
+    assert np.linalg.norm(clustered[0] - start) < 40.0
+    a = gate.spread_poses(world, config, 8)
+    assert np.array_equal(a[:4], gate.spread_poses(world, config, 8)[:4])
