@@ -23,11 +23,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from sim3d.classes import IGNORE
+
+if TYPE_CHECKING:
+    from sim3d.town.places import PlaceTints
 
 __all__ = [
     "Material",
@@ -240,10 +244,53 @@ STYLES: dict[str, Style] = {
         tree=((100, 90, 80), (90, 84, 76), (110, 100, 88)),
         conifer=((50, 64, 48),),
     ),
+    "places": Style(
+        name="places",
+        season="late summer",
+        # A survey flight's sun: photogrammetric flights are planned near midday, with the
+        # sun 35-55 degrees high, so that shadows stay short (the target's 21 degrees put
+        # 64 % of its town in cast shadow).
+        sun_azimuth_deg=165.0,
+        sun_elevation_deg=44.0,
+        ambient=0.45,
+        sun_colour=(1.04, 1.0, 0.93),
+        sky_colour=(0.84, 0.92, 1.1),
+        brightness=0.95,
+        contrast=0.96,
+        saturation=0.85,
+        haze=0.04,
+        # Dark roofs, asphalt and gravel kept apart as they are in real imagery: slate is a
+        # blue-grey, bitumen near black, asphalt a neutral mid-grey; gravel roofs are pale
+        # washed pebbles, gravel ground a darker brown-grey (the target's pairs differed by
+        # 3.5-4.9 RGB, less than one object's jitter).
+        asphalt=((98, 98, 100), (90, 91, 94), (108, 107, 106)),
+        paving=((158, 154, 146), (144, 142, 138), (170, 162, 150)),
+        gravel=((148, 136, 116), (136, 126, 110)),
+        roof_tile=((168, 86, 62), (150, 76, 58), (182, 108, 78), (132, 70, 56), (118, 82, 66)),
+        roof_slate=((70, 78, 100), (62, 70, 90), (82, 88, 108)),
+        roof_concrete=((176, 174, 168), (160, 160, 158), (190, 186, 178)),
+        roof_bitumen=((48, 48, 50), (40, 42, 44), (56, 54, 54)),
+        roof_gravel=((186, 178, 160), (174, 168, 154)),
+        roof_metal=((186, 192, 198), (158, 170, 180), (136, 146, 156)),
+        roof_green=((98, 126, 64), (112, 132, 72)),
+        grass=((104, 134, 60), (116, 140, 66), (96, 126, 56), (126, 144, 74)),
+        meadow=((140, 144, 80), (150, 148, 90)),
+        # shrubs are paler and yellower than tree crowns, which also read by their shadows
+        shrub=((108, 124, 62), (118, 130, 68)),
+        dry_patch=(156, 148, 102),
+        dry_amount=0.25,
+        tree=((52, 86, 40), (60, 96, 44), (46, 78, 38), (68, 100, 48)),
+        conifer=((34, 58, 40), (40, 64, 44)),
+        soil=((142, 114, 84), (126, 102, 78), (154, 128, 96)),
+        water=((52, 70, 76), (58, 78, 82)),
+    ),
 }
 """Named styles: ``source`` (summer, high sun, lush green, warm red roofs) and ``target``
 (late autumn, low sun with long shadows, brown-yellow vegetation, greyer roofs, darker
-asphalt); ``winter`` (leafless trees, very low sun) as a further domain."""
+asphalt); ``winter`` (leafless trees, very low sun) as a further domain; ``places`` (late
+summer under a survey flight's sun, with dark roofs, asphalt and gravel told apart), the
+style of the ``places`` world, whose appearance also varies by place
+(:mod:`sim3d.town.places`)."""
 
 
 # --- noise ------------------------------------------------------------------------------
@@ -474,14 +521,17 @@ def synthesize_rgb(
     *,
     materials: np.ndarray | None = None,
     instances: np.ndarray | None = None,
+    tints: PlaceTints | None = None,
 ) -> np.ndarray:
     """Paint an orthophoto (H, W, 3) uint8 from a class layout.
 
     labels (H, W) uint8 class ids (Potsdam table; 255 painted neutral grey), heights
     (H, W) float32 DSM metres or None (no slope shading, no shadows), gsd metres/pixel,
     ``materials`` (H, W) uint8 :class:`Material` codes (``AUTO`` pixels get one from
-    their class), ``instances`` (H, W) int32 object ids. Same inputs and rng state give
-    the same image.
+    their class), ``instances`` (H, W) int32 object ids, ``tints`` colours by place
+    (:class:`sim3d.town.places.PlaceTints`: each object draws from its zone's share of
+    the palette, each pixel takes its zone's gain; ``rng`` draws the same numbers with
+    or without). Same inputs and rng state give the same image.
     """
     labels = np.asarray(labels)
     if labels.ndim != 2 or labels.dtype != np.uint8:
@@ -513,6 +563,7 @@ def synthesize_rgb(
     flat_h = None if heights is None else heights.reshape(-1)
     flat_slope = None if slope is None else slope.reshape(-1)
     flat_inst, flat_rgb = inst.reshape(-1), rgb.reshape(-1, 3)
+    flat_zone = None if tints is None else np.asarray(tints.zone).reshape(-1)
     order = np.argsort(mat.reshape(-1), kind="stable")
     bounds = np.concatenate([[0], np.cumsum(np.bincount(mat.reshape(-1), minlength=256))])
     for m in np.flatnonzero(np.diff(bounds)):
@@ -523,6 +574,9 @@ def synthesize_rgb(
         ids = flat_inst[sel]
         choices = style.colours(material)
         pick = rng.integers(0, len(choices), n_inst)
+        if flat_zone is not None:
+            zones = flat_zone[sel]
+            pick = _pick_in_zone(pick, ids, zones, tints.keep[:, m, : len(choices)], n_inst)
         jit, a_fine, a05, a3, a20 = _GRAIN[material]
         gain = 1 + rng.normal(0, jit, n_inst).astype(np.float32)
         tone = (1 + a_fine * fine[sel] + a05 * n05[sel] + a3 * n3[sel] + a20 * n20[sel]) * gain[ids]
@@ -543,6 +597,8 @@ def synthesize_rgb(
             run = flat_h[sel] / np.maximum(flat_slope[sel], np.float32(0.3))
             wave = np.sin(2 * np.pi * run / np.float32(0.35))
             col *= (1 + 0.06 * wave)[:, None].astype(np.float32)
+        if flat_zone is not None:
+            col *= tints.gain[zones, m]
         flat_rgb[sel] = col
     rgb = _object_details(rgb, labels, mat, inst, gsd, rng)
     if heights is not None:
@@ -559,6 +615,22 @@ def synthesize_rgb(
     rgb *= light
     rgb[labels == IGNORE] = 128.0
     return _grade(rgb, style, rng)
+
+
+def _pick_in_zone(
+    pick: np.ndarray, ids: np.ndarray, zones: np.ndarray, keep: np.ndarray, n_inst: int
+) -> np.ndarray:
+    """Palette choices (n_inst,) moved into each object's zone's share of the palette.
+
+    pick (n_inst,) drawn choices; ids, zones (P,) object and zone of the material's
+    pixels; keep (Z, k) the choices each zone keeps (none kept: all)."""
+    keep = keep.copy()
+    keep[~keep.any(axis=1)] = True
+    obj_zone = np.zeros(n_inst, np.int64)
+    obj_zone[ids] = zones  # an object across zones takes one of them
+    kept = keep.sum(axis=1)
+    first = np.argsort(~keep, axis=1, kind="stable")  # each zone's kept choices first
+    return first[obj_zone, pick % kept[obj_zone]]
 
 
 def _object_details(

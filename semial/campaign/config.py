@@ -1,7 +1,8 @@
 """Campaign configuration: every setting of a run, saved as ``config.toml`` beside it.
 
 Presets are plain values (``PRESETS``): ``smoke`` (a tiny campaign, minutes in CI),
-``quick`` (the CPU default), ``study`` (the reference protocol at CPU scale) and ``paper``
+``quick`` (the CPU default), ``study`` (the reference protocol at CPU scale), ``places``
+(the study's protocol on the world that varies by place) and ``paper``
 (the reference's numbers: 10 missions of 1800 s at 30 m, 400 px images, the full-width
 network; for a GPU). Overrides from the command line or a file are applied with
 :func:`with_overrides`.
@@ -375,6 +376,26 @@ PRESETS: dict[str, CampaignConfig] = {
         mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
         evaluation=EvaluationConfig(scene="study-test", num_images=100),
         pretrain=PretrainConfig(num_train=256, num_val=32, epochs=60),
+    ),
+    "places": CampaignConfig(
+        # The study's protocol on the places world (issue 29; docs/results/world/): a town
+        # whose appearance and content vary by place, pre-trained on a source town that
+        # lacks its industry, construction, depot and parking content; scored on a test
+        # town tiled by non-overlapping footprints, stopped early on 49 stratified views.
+        preset="places",
+        scene="places",
+        missions=6,
+        class_weighting="inverse_sqrt",
+        retrain_steps=2000,
+        retrain_schedule="plateau",
+        validate_every=20,
+        patience=5,
+        precision="auto",
+        validation_images=49,
+        validation_layout="stratified",
+        mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
+        evaluation=EvaluationConfig(scene="places-test", layout="tiled"),
+        pretrain=PretrainConfig(scene="places-source", num_train=256, num_val=32, epochs=60),
     ),
     "paper": CampaignConfig(
         preset="paper",

@@ -45,6 +45,7 @@ class Canvas:
         self.mat = np.full((n, n), M.GRASS, np.uint8)
         self.inst = np.zeros((n, n), np.int32)
         self.district = np.zeros((n, n), np.uint8)
+        self.zone = np.zeros((n, n), np.int16)  # superblock id + 1 (0: none)
         self._next_id = 1
 
     def new_id(self) -> int:

@@ -1,5 +1,6 @@
-"""District painters of a procedural town: how centre, residential, industrial, park and
-construction blocks are filled, and the street furniture along the roads."""
+"""District painters of a procedural town: how centre, residential, industrial, park,
+construction, container depot and parking blocks are filled, and the street furniture
+along the roads."""
 
 from __future__ import annotations
 
@@ -451,6 +452,58 @@ def _construction_block(cv: Canvas, q: Quad, rng: np.random.Generator) -> None:
         )
 
 
+def _depot_block(cv: Canvas, q: Quad, rng: np.random.Generator) -> None:
+    """A container depot: gravel or asphalt yards with stacked container rows, a hall,
+    lorries at the gate (a rare zone; clutter dominates)."""
+    la, lb = q.la, q.lb
+    paint_ground(cv, q, IMP, M.GRAVEL if rng.random() < 0.6 else M.ASPHALT)
+    hall_a = min(40.0, 0.3 * la)
+    c, ang = local_point(q, hall_a / 2 + 3, lb * 0.25)
+    paint_building(
+        cv,
+        c,
+        hall_a,
+        min(24.0, 0.35 * lb),
+        ang,
+        "flat",
+        rng.uniform(8, 12),
+        int(rng.choice([M.ROOF_METAL, M.ROOF_BITUMEN])),
+        rng,
+        pitch_deg=5,
+    )
+    yard = q.sub(hall_a + 8, la - 2, 2, lb - 2)
+    for b in np.arange(1.5, yard.lb - 2.4, rng.uniform(6.5, 8.5)):  # double rows, lanes
+        for off in (0.0, 2.5):
+            a = rng.uniform(0.5, 3)
+            while a + 6.1 < yard.la - 0.5:
+                if rng.random() < 0.85:
+                    c2, ang2 = local_point(yard, a + 3.05, b + off + 1.2)
+                    height = 2.6 * rng.integers(1, 5)
+                    paint_box(cv, c2, 6.0, 2.4, ang2, height, CLUTTER, M.CONTAINER)
+                a += 6.3
+    for k in range(int(rng.integers(2, 6))):  # lorries and trailers by the hall
+        c2, ang2 = local_point(
+            q, 4 + k * 4.5, lb * 0.25 + min(24.0, 0.35 * lb) / 2 + 9, along=False
+        )
+        paint_box(cv, c2, 13.0, 2.55, ang2, 3.8, CLUTTER, M.MISC)
+
+
+def _parking_block(cv: Canvas, q: Quad, rng: np.random.Generator) -> None:
+    """Large parking lots (a park-and-ride, a stadium's or a mall's) split by planted
+    strips with trees (a rare zone; cars dominate)."""
+    la, lb = q.la, q.lb
+    paint_ground(cv, q, LOW_VEG, M.GRASS)
+    n = max(1, int(round(lb / rng.uniform(34, 44))))
+    cuts = np.linspace(0, lb, n + 1)
+    occupancy = rng.uniform(0.55, 0.95)
+    for i in range(n):
+        lot = q.sub(2, la - 2, cuts[i] + 2, cuts[i + 1] - 2)
+        paint_parking(cv, lot, rng, occupancy=occupancy)
+        for a in np.arange(rng.uniform(3, 8), la - 3, rng.uniform(10, 16)):
+            if i + 1 < n:
+                paint_tree(cv, q.at(a, cuts[i + 1]), rng.uniform(2.5, 4), rng.uniform(7, 12), rng)
+
+
 def _ground_rect(cv, c, length, width, ang, label, material) -> None:
     hit = cv.rect(c, length, width, ang)
     if hit is not None:
@@ -472,6 +525,8 @@ BLOCK_PAINTERS = {
     "industrial": _industrial_block,
     "park": _park_block,
     "construction": _construction_block,
+    "depot": _depot_block,
+    "parking": _parking_block,
 }
 
 

@@ -13,11 +13,13 @@ from sim3d.scene import Scene
 from sim3d.textures import STYLES, fractal_noise, synthesize_rgb
 from sim3d.town.canvas import IMP, Canvas, M, Quad, Road, cross_segments, road_crossings
 from sim3d.town.districts import BLOCK_PAINTERS, paint_street_furniture
+from sim3d.town.places import place_rare_zones, place_rng, place_tints, vary_materials
 
 __all__ = ["DISTRICTS", "TownConfig", "TownLayout", "generate_layout", "generate_town"]
 
-DISTRICTS = ("centre", "residential", "industrial", "park", "construction")
-"""District types; index ``k`` is the value ``k`` in :attr:`TownLayout.districts`."""
+DISTRICTS = ("centre", "residential", "industrial", "park", "construction", "depot", "parking")
+"""District types; index ``k`` is the value ``k`` in :attr:`TownLayout.districts`. Depot
+and parking districts exist only in rare zones (``TownConfig.rare_zones``)."""
 
 
 GENERATOR_VERSION = 1
@@ -45,6 +47,15 @@ class TownConfig:
     terrain_amplitude_m: float = 1.5
     """Gentle ground undulation: twice its standard deviation in metres, mean 0
     (0 = flat ground at 0 m)."""
+    place_variety: float = 0.0
+    """Strength of appearance by place, 0..1 (:mod:`sim3d.town.places`): each superblock's
+    roof, lawn and tree kinds and its colours' gains, tints and palette share; 0: one
+    appearance everywhere (today's towns)."""
+    rare_zones: int = 0
+    """Clusters of superblocks turned into rare districts (depot, parking, construction,
+    in turn) around seeded points away from the centre; 0: none."""
+    rare_zone_blocks: int = 2
+    """Superblocks per rare zone (1..6)."""
     name: str = "town"
     """Scene name."""
 
@@ -64,10 +75,17 @@ class TownConfig:
                 f"park) with a positive sum, got {self.district_mix}"
             )
         # Recipes come from TOML: a float or negative seed would only fail deep in the build.
-        for name in ("seed", "construction_sites"):
+        for name in ("seed", "construction_sites", "rare_zones", "rare_zone_blocks"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if not 0 <= self.place_variety <= 1:
+            raise ValueError(f"place_variety must lie in 0..1, got {self.place_variety}")
+        if self.rare_zones > 6 or not 1 <= self.rare_zone_blocks <= 6:
+            raise ValueError(
+                f"rare_zones must lie in 0..6 and rare_zone_blocks in 1..6, got "
+                f"{self.rare_zones} and {self.rare_zone_blocks}"
+            )
         if not 0 <= self.terrain_amplitude_m <= 10:
             raise ValueError(
                 f"terrain_amplitude_m must lie in 0..10 m, got {self.terrain_amplitude_m}"
@@ -95,6 +113,11 @@ class TownLayout:
     districts: np.ndarray
     """uint8 index into :data:`DISTRICTS`."""
     gsd: float
+    zones: np.ndarray | None = None
+    """int16 superblock id + 1 of each pixel (0: none), the places of
+    :mod:`sim3d.town.places`."""
+    rare_centres: np.ndarray | None = None
+    """(Z, 2) metres (u east, v south): the centres the rare zones were placed around."""
 
 
 def generate_town(config: TownConfig) -> Scene:
@@ -102,6 +125,9 @@ def generate_town(config: TownConfig) -> Scene:
     layout_rng, texture_rng = _streams(config.seed)
     layout = generate_layout(config, layout_rng)
     style = STYLES[config.style]
+    tints = None
+    if config.place_variety > 0:
+        tints = place_tints(layout.zones, config.place_variety, place_rng(config.seed, 2))
     rgb = synthesize_rgb(
         layout.labels,
         layout.dsm,
@@ -110,6 +136,7 @@ def generate_town(config: TownConfig) -> Scene:
         texture_rng,
         materials=layout.materials,
         instances=layout.instances,
+        tints=tints,
     )
     counts = np.bincount(layout.districts.ravel(), minlength=len(DISTRICTS))
     meta = {
@@ -124,6 +151,12 @@ def generate_town(config: TownConfig) -> Scene:
         "district_mix": [float(v) for v in config.district_mix],
         "construction_sites": int(config.construction_sites),
         "terrain_amplitude_m": float(config.terrain_amplitude_m),
+        "place_variety": float(config.place_variety),
+        "rare_zones": int(config.rare_zones),
+        # in scene coordinates: x east, y north from the south-west corner, metres
+        "rare_zone_centres_m": [
+            [float(u), float(config.size_m - v)] for u, v in layout.rare_centres
+        ],
         "district_fractions": {
             n: float(c) / layout.districts.size for n, c in zip(DISTRICTS, counts, strict=True)
         },
@@ -163,11 +196,25 @@ def generate_layout(config: TownConfig, rng: np.random.Generator | None = None) 
     cv = Canvas(n, gsd, ground)
     cells, roads = _road_grid(size, rng)
     kinds = _assign_districts(cells, size, config.district_mix, rng)
+    rare_centres = np.zeros((0, 2))
+    if config.rare_zones:
+        mids = np.array([np.clip(raw.p.mean(axis=0), 0, size) for raw, _ in cells])
+        visible = np.array([_visible_share(inset, size) for _, inset in cells])
+        kinds, rare_centres = place_rare_zones(
+            mids,
+            visible,
+            kinds,
+            size,
+            config.rare_zones,
+            config.rare_zone_blocks,
+            place_rng(config.seed, 0),
+        )
     blocks = []
-    for (raw, inset), kind in zip(cells, kinds, strict=True):
+    for index, ((raw, inset), kind) in enumerate(zip(cells, kinds, strict=True)):
         hit = cv.poly_mask(raw.p)
         if hit is not None:
             cv.district[hit[0]][hit[1]] = DISTRICTS.index(kind)
+            cv.zone[hit[0]][hit[1]] = index + 1
         subs, side = _subdivide(inset, kind, rng)
         roads += side
         blocks += [(q, kind) for q in subs]
@@ -194,6 +241,10 @@ def generate_layout(config: TownConfig, rng: np.random.Generator | None = None) 
                 cv.district[hit[0]][hit[1]] = DISTRICTS.index("construction")
         BLOCK_PAINTERS[kind](cv, q, rng)
     paint_street_furniture(cv, roads, rng)
+    if config.place_variety > 0:
+        cv.mat = vary_materials(
+            cv.mat, cv.inst, cv.zone, config.place_variety, place_rng(config.seed, 1)
+        )
     dsm = np.maximum(cv.top, cv.ground - 5).astype(np.float32)
     return TownLayout(
         labels=cv.labels,
@@ -203,6 +254,8 @@ def generate_layout(config: TownConfig, rng: np.random.Generator | None = None) 
         instances=cv.inst,
         districts=cv.district,
         gsd=gsd,
+        zones=cv.zone,
+        rare_centres=rare_centres,
     )
 
 
@@ -287,7 +340,7 @@ def _assign_districts(cells, size: float, mix, rng: np.random.Generator) -> list
 
 def _subdivide(q: Quad, kind: str, rng: np.random.Generator):
     """Split a superblock by side roads -> (blocks, side roads)."""
-    if kind == "centre":
+    if kind in ("centre", "construction"):  # a construction zone: sites along site roads
         na = max(1, round(q.la / rng.uniform(55, 75)))
         nb = max(1, round(q.lb / rng.uniform(55, 75)))
     elif kind == "residential":
