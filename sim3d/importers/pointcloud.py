@@ -126,44 +126,67 @@ class PointCloud:
     has_rgb: np.ndarray
 
 
+def _read_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One LAS/LAZ file in this process (:func:`sim3d.lasread.read_las_file`)."""
+    from sim3d.lasread import UnreadableCloud, read_las_file
+
+    try:
+        return read_las_file(path)
+    except UnreadableCloud as err:
+        raise SceneImportError(str(err)) from None
+
+
+def _read_guarded(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`_read_file`, for a LAZ file in a child Python process: lazrs aborts the whole
+    process on some damaged chunk tables (a failed allocation of tens of GB in Rust,
+    before Python can catch anything), so the abort ends the child and is reported as the
+    file's. A fresh interpreter that imports only numpy and laspy (``python -m
+    sim3d.lasread``), not a fork (a fork after lazrs's thread pool has started hangs) nor
+    multiprocessing (which would import the caller's main script again)."""
+    if path.suffix.lower() != ".laz":
+        return _read_file(path)
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="semial-laz-") as tmp:
+        out = Path(tmp) / "points.npz"
+        done = subprocess.run(
+            [sys.executable, "-m", "sim3d.lasread", str(path), str(out)],
+            capture_output=True,
+            text=True,
+            errors="backslashreplace",
+        )
+        if done.returncode == 0:
+            with np.load(out) as data:
+                rgb = data["rgb"] if bool(data["has_rgb"]) else None
+                return data["xyz"], data["codes"], rgb
+        if done.returncode == 2 and done.stderr.strip():  # the child's UnreadableCloud
+            raise SceneImportError(done.stderr.strip().splitlines()[-1])
+        if done.returncode < 0:
+            raise SceneImportError(
+                f"cannot read {path} as LAZ: the decompressor aborted (signal "
+                f"{-done.returncode}) on damaged compressed data; check the file or copy it "
+                "again"
+            )
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise SceneImportError(f"cannot read {path} as LAZ: the reader failed ({last})")
+
+
 def read_clouds(paths: Sequence[str | os.PathLike]) -> PointCloud:
-    """Read LAS/LAZ files into one :class:`PointCloud` (colours scaled to 8 bits per file)."""
-    import laspy
-
-    unreadable: tuple[type[BaseException], ...] = (
-        laspy.errors.LaspyException,
-        OSError,
-        ValueError,
-        EOFError,
-    )
-    try:  # a truncated or corrupt LAZ fails inside the decompressor
-        import lazrs
-
-        unreadable += (lazrs.LazrsError,)
-    except ImportError:
-        pass
+    """Read LAS/LAZ files into one :class:`PointCloud` (colours scaled to 8 bits per file;
+    LAZ decompressed in a child process, see :func:`_read_guarded`)."""
     xyz, codes, rgb, has = [], [], [], []
     for p in paths:
         p = Path(p)
         if not p.is_file():
             raise SceneImportError(f"point cloud {p} does not exist; check the path")
-        try:
-            las = laspy.read(p)
-        except unreadable as err:
-            raise SceneImportError(
-                f"cannot read {p} as LAS/LAZ ({err}); check the file (LAZ needs lazrs)"
-            ) from None
-        n = len(las.points)
-        xyz.append(np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]))
-        codes.append(np.asarray(las.classification, np.uint8))
-        if {"red", "green", "blue"} <= set(las.point_format.dimension_names) and n:
-            c = np.column_stack([np.asarray(las.red), np.asarray(las.green), np.asarray(las.blue)])
-            scale = 255.0 / 65535.0 if int(c.max()) > 255 else 1.0
-            rgb.append(np.clip(c * scale, 0, 255).round().astype(np.uint8))
-            has.append(np.ones(n, bool))
-        else:
-            rgb.append(np.zeros((n, 3), np.uint8))
-            has.append(np.zeros(n, bool))
+        points, classes, colours = _read_guarded(p)
+        n = len(points)
+        xyz.append(points)
+        codes.append(classes)
+        rgb.append(np.zeros((n, 3), np.uint8) if colours is None else colours)
+        has.append(np.full(n, colours is not None))
     if not xyz:
         raise SceneImportError("no point cloud files given")
     has_all = np.concatenate(has)

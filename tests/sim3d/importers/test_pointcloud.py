@@ -204,6 +204,23 @@ def test_a_truncated_laz_is_named_not_a_traceback(tmp_path, coloured, keep):
         PointCloudConfig((cut,)).build()
 
 
+def test_a_laz_whose_decompressor_aborts_is_named_not_a_crash(tmp_path, coloured):
+    """A damaged chunk table makes lazrs try to allocate tens of GB and abort the process
+    (SIGABRT, found by benchmarks/fuzz_inputs.py): the child that decodes it dies instead,
+    and the import names the file."""
+    import struct
+
+    data = bytearray(coloured.read_bytes())
+    points_at = struct.unpack_from("<I", data, 96)[0]  # LAS header: offset to point data
+    table_at = struct.unpack_from("<q", data, points_at)[0]  # LAZ: offset of the chunk table
+    struct.pack_into("<I", data, table_at + 4, 0xFFFFFFF0)  # its number of chunks
+    damaged = tmp_path / "damaged.laz"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(SceneImportError, match=r"cannot read .*damaged.laz as LAZ: the decomp"):
+        PointCloudConfig((damaged,)).build()
+    assert PointCloudConfig((coloured,), gsd=0.5).build().shape == (16, 24)  # still works
+
+
 def test_auto_gsd_rounds_to_about_two_points_per_cell():
     assert auto_gsd(400_000, 10_000) == 0.25
     assert auto_gsd(480_000, 240_000) == 1.0
