@@ -1,6 +1,9 @@
 """Reports over run folders: the paper's figures, flown paths and markdown tables.
 
-Runs that share planner and strategy form one group; their seeds are aggregated per mission
+Runs that share planner, strategy and every other config key but the seed (and threads,
+device) form one group, named ``planner / strategy`` with ``[key=value, ...]`` where the
+runs differ in other keys (a sweep over any key is reported per value, never pooled); the
+comparisons between groups are made within one such setting. Seeds are aggregated per mission
 as the mean with the spread (sample standard deviation, a band) of mIoU and accuracy, against the
 mean number of human-labelled images, of human-labelled pixels, of human seconds (the
 labelling cost model, ``labelling.cost``), and per mission. Tables: per group and mission;
@@ -45,10 +48,49 @@ class RunRecord:
         self.root = root
         self.config = config
         self.rows = rows
+        self.setting = ""
+        """The config keys besides planner and strategy that set this run apart from other
+        runs of the report (``key=value, ...``; see :func:`label_settings`)."""
 
     @property
     def group(self) -> str:
+        """``planner / strategy``, the name the findings know groups by."""
         return f"{self.config.planner} / {self.config.labelling.strategy}"
+
+    @property
+    def label(self) -> str:
+        """The group with its setting: runs of one label differ only in their seed."""
+        return f"{self.group} [{self.setting}]" if self.setting else self.group
+
+
+_NOT_A_SETTING = {"seed", "threads", "device", "preset", "planner", "labelling.strategy"}
+"""Config keys that do not set groups apart: the seed (what a group aggregates over), the
+threads and device (how a run computed), the preset's name (its values are compared), and
+planner and strategy (the group's own name)."""
+
+
+def _flat(table: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in table.items():
+        if isinstance(value, dict) and key != "planner_options":
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = repr(value)
+    return out
+
+
+def label_settings(runs: list[RunRecord]) -> list[str]:
+    """Set each run's ``setting`` to the values of the config keys that differ between the
+    runs (besides :data:`_NOT_A_SETTING`), so that a sweep over any key is reported per
+    value instead of pooled as if its runs were seeds. Returns the differing keys."""
+    from semial.config_io import to_plain
+
+    flats = [_flat(to_plain(r.config)) for r in runs]
+    keys = sorted({k for f in flats for k in f} - _NOT_A_SETTING)
+    differing = [k for k in keys if len({f.get(k) for f in flats}) > 1]
+    for run, flat in zip(runs, flats, strict=True):
+        run.setting = ", ".join(f"{k}={flat.get(k, '-')}" for k in differing)
+    return differing
 
 
 def load_run(root: str | os.PathLike) -> RunRecord:
@@ -92,7 +134,7 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
     groups: dict[str, list[RunRecord]] = defaultdict(list)
     for run in runs:
         if run.rows:
-            groups[run.group].append(run)
+            groups[run.label].append(run)
     out = {}
     for name, members in sorted(groups.items()):
         n = min(len(r.rows) for r in members)
@@ -119,6 +161,7 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
             human_seconds=per_seed["human_seconds"],
         )
         table["mission"] = np.arange(n, dtype=float) + 1
+        table["group"], table["setting"] = members[0].group, members[0].setting
         out[name] = table
     return out
 
@@ -253,6 +296,20 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
                 f"{_count(t['human_seconds'][m])} | {t['miou'][m]:.3f} ± {t['miou_std'][m]:.3f} | "
                 f"{t['accuracy'][m]:.3f} ± {t['accuracy_std'][m]:.3f} | {t['ece'][m]:.3f} |"
             )
+    lines += _class_table(agg, _class_names(runs))
+    for setting in sorted({t["setting"] for t in agg.values()}):
+        part = {t["group"]: t for t in agg.values() if t["setting"] == setting}
+        if setting:  # a sweep over another key: the comparisons hold within one value
+            lines += ["", f"## At {setting}"]
+        lines += _comparisons(part)
+    lines += _run_table(runs) + _mix_table(runs)
+    return "\n".join(lines) + "\n"
+
+
+def _comparisons(agg: dict) -> list[str]:
+    """The tables that compare groups of one setting (keyed by ``planner / strategy``):
+    clicks to reach semi, images to reach coverage, mIoU at equal images, the findings."""
+    lines: list[str] = []
     curves = {name: t["curves"] for name, t in agg.items()}
     lines += _clicks_table(clicks_to_reach(curves))
     results, needed = findings(curves)
@@ -268,7 +325,6 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
             reached = int(np.isfinite(images).sum())
             lines.append(f"| {name} | {mean_spread(images, '.0f')} | {reached}/{len(images)} |")
     lines += _equal_images_table(against_coverage(curves))
-    lines += _class_table(agg, _class_names(runs))
     lines += ["", "## The reference's findings", ""]
     lines += [f"Verdict rules as set on {RULES_SET} (`semial/campaign/findings.py`).", ""]
     missions = {name: len(t["miou"]) for name, t in agg.items()}
@@ -279,8 +335,7 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
     lines += ["| claim | measured | verdict |"]
     lines += ["| --- | --- | --- |"]
     lines += [f"| {f.claim} | {f.measured} | {f.verdict} |" for f in results]
-    lines += _run_table(runs) + _mix_table(runs)
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _equal_images_table(rows) -> list[str]:
@@ -344,7 +399,7 @@ def _run_table(runs: list[RunRecord]) -> list[str]:
     ]
     for run in runs:
         c = run.config
-        head = f"| {run.root.name} | {run.group} | {c.seed} | "
+        head = f"| {run.root.name} | {run.label} | {c.seed} | "
         head += f"{c.retrain_schedule.replace('_', '-')}, at most {c.retrain_budget} steps"
         if not run.rows:
             lines.append(f"{head} | no mission yet | - | - |")
@@ -414,6 +469,7 @@ def write_report(
     report is then replaced: its own files (:func:`is_report_file`) go, anything else in
     it (a page or notes put beside the report) stays."""
     records = [load_run(r) for r in runs]
+    label_settings(records)
     if not any(r.rows for r in records):
         raise RunFolderError("none of the runs has a finished mission yet; nothing to report")
     out = Path(out)
@@ -445,12 +501,12 @@ def write_report(
             )
         drawn: set[str] = set()
         for run in sorted(records, key=lambda r: r.config.seed):
-            if run.group in drawn:  # one picture of the paths per group (its lowest seed)
+            if run.label in drawn:  # one picture of the paths per group (its lowest seed)
                 continue
             fig = _paths_figure(run, tmp / f"paths_{run.root.name}.png")
             if fig is not None:
                 figures.append(fig)
-                drawn.add(run.group)
+                drawn.add(run.label)
         text = _markdown(agg, records)
         text += "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n"
         write_atomic(tmp / "report.md", text)

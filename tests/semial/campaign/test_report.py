@@ -189,3 +189,27 @@ def test_report_shows_per_class_iou_and_miou_without_clutter(tmp_path):
         "0.300 ± 0.141 | 0.100 ± 0.000 | 0.560 ± 0.057 |"
     )
     assert any(line.startswith("Verdict rules as set on 2026-12-23") for line in lines)
+
+
+def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
+    runs = []
+    for steps, seed, miou in ((30, 0, 0.2), (30, 1, 0.4), (40, 0, 0.6)):
+        root = make_run(
+            tmp_path / f"s{steps}-{seed}", seed=seed, rows=[(0, 5, 1000, miou, 0.5, 0.1)]
+        )
+        text = (root / "config.toml").read_text()
+        assert "retrain_steps = 40" in text  # the smoke preset's
+        (root / "config.toml").write_text(
+            text.replace("retrain_steps = 40", f"retrain_steps = {steps}")
+        )
+        runs.append(root)
+    lines = write_report(runs, tmp_path / "report").read_text().splitlines()
+    assert (
+        "| frontier / semi [retrain_steps=30] | 0 | 2 | 5.0 | 1000 | - | - | 0.300 ± 0.141 | "
+        "0.500 ± 0.000 | 0.100 |" in lines
+    )
+    assert (
+        "| frontier / semi [retrain_steps=40] | 0 | 1 | 5.0 | 1000 | - | - | 0.600 ± 0.000 | "
+        "0.500 ± 0.000 | 0.100 |" in lines
+    )
+    assert "## At retrain_steps=30" in lines and "## At retrain_steps=40" in lines
