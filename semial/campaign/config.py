@@ -39,6 +39,8 @@ __all__ = [
     "LabellingConfig",
     "MissionConfig",
     "PRESETS",
+    "PRESET_DESCRIPTIONS",
+    "STRATEGY_DESCRIPTIONS",
     "PretrainConfig",
     "campaign_preset",
     "merge_overrides",
@@ -416,6 +418,23 @@ PRESETS: dict[str, CampaignConfig] = {
     ),
 }
 """Campaign presets by name."""
+
+PRESET_DESCRIPTIONS = {
+    "smoke": "seconds: a 120 m town, 96 px images, 2 short missions (tests, CI)",
+    "quick": "minutes on a laptop CPU: the default town, 4 missions of 300 s",
+    "study": "the reference protocol at CPU scale on the procedural town (docs/results/study)",
+    "places": "the study's protocol on the world that varies by place (docs/results/world)",
+    "paper": "the reference's numbers: 10 missions of 1800 s, 400 px, full width (a GPU)",
+}
+"""One line per preset, for ``semial list presets``."""
+
+STRATEGY_DESCRIPTIONS = {
+    "full": "dense human labels of every collected image",
+    "semi": "sparse human labels (region impurity) plus sparse pseudo labels from the map",
+    "self": "pseudo labels from the map only, after a small human warm-up set",
+    "clicks": "one-click human labels of map segments plus sparse pseudo labels",
+}
+"""One line per labelling strategy, for ``semial list strategies``."""
 
 
 def campaign_preset(name: str) -> CampaignConfig:

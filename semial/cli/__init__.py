@@ -45,6 +45,7 @@ app.command("demo")(demo_cmds.demo)
 app.command("pretrain")(learn_cmds.pretrain)
 app.command("campaign")(learn_cmds.campaign)
 app.command("report")(learn_cmds.report)
+app.command("list")(learn_cmds.list_)
 app.command("viz")(learn_cmds.viz)
 app.command("sweep")(sweep_cmds.sweep)
 

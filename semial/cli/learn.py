@@ -58,8 +58,11 @@ def pretrain(
 
 
 def campaign(
-    out: Annotated[Path, typer.Option(help="Run folder.")],
-    preset: Annotated[str | None, typer.Option(help="smoke, quick or paper.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Run folder (required to run).")] = None,
+    preset: Annotated[
+        str | None,
+        typer.Option(help="smoke, quick, study, places or paper (semial list presets); quick."),
+    ] = None,
     planner: Annotated[str | None, typer.Option(help="Planner name.")] = None,
     strategy: Annotated[str | None, typer.Option(help="full, semi, self or clicks.")] = None,
     scene: Annotated[str | None, typer.Option(help="Scene folder, or recipe (default).")] = None,
@@ -76,8 +79,14 @@ def campaign(
     force: Annotated[bool, typer.Option(help="Replace an existing run folder.")] = False,
     viz: Annotated[bool, typer.Option(help="Stream the missions to a meshcat viewer.")] = False,
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
+    print_config: Annotated[
+        bool, typer.Option(help="Print the resolved config as TOML and exit; nothing runs.")
+    ] = False,
 ) -> None:
-    """Run a campaign of missions with re-training and evaluation (the main job)."""
+    """Run a campaign of missions with re-training and evaluation (the main job).
+
+    Example: semial campaign --preset study --planner coverage --seed 1 --out runs/cov1
+    """
     from semial.campaign import campaign_preset, run_campaign, with_overrides
     from semial.campaign.config import merge_overrides
     from semial.config_io import load_toml
@@ -99,6 +108,19 @@ def campaign(
     cfg = None
     if preset is not None or overrides or not resume:
         cfg = with_overrides(campaign_preset(preset or "quick"), overrides)
+    if print_config:
+        import tomli_w
+
+        if cfg is None:  # --resume alone: the run's stored config
+            from semial.campaign.run_folder import RunFolder
+
+            if out is None:
+                raise typer.BadParameter("--resume --print-config needs --out RUN")
+            cfg = RunFolder.stored_config(out)
+        typer.echo(tomli_w.dumps(cfg.to_dict()), nl=False)
+        return
+    if out is None:
+        raise typer.BadParameter("give the run folder: --out DIR", param_hint="--out")
     on_waypoint = None
     if viz:
         from semial.campaign.run_folder import RunFolder
@@ -123,6 +145,44 @@ def campaign(
             f"human images {row['human_images']} pixels {row['human_pixels']} "
             f"clicks {row.get('human_clicks', 0)} seconds {row.get('human_seconds', 0):.0f}"
         )
+
+
+def list_(
+    what: Annotated[
+        str, typer.Argument(help="presets, planners, strategies or scenes.")
+    ] = "presets",
+) -> None:
+    """List what exists, one line each: presets, planners, strategies or scene recipes.
+
+    Example: semial list scenes
+    """
+    from semial.campaign.config import PRESET_DESCRIPTIONS, PRESETS, STRATEGY_DESCRIPTIONS
+
+    if what == "presets":
+        rows = {name: PRESET_DESCRIPTIONS.get(name, "") for name in PRESETS}
+    elif what == "planners":
+        from semial.planning import PLANNERS
+
+        rows = {name: _first_line(cls.__doc__) for name, cls in PLANNERS.items()}
+        rows["coverage_rotating"] = "the lawnmower that changes its start corner every mission"
+    elif what == "strategies":
+        rows = dict(STRATEGY_DESCRIPTIONS)
+    elif what == "scenes":
+        from sim3d.recipes import SCENES_DIR, available_recipes, load_recipe
+
+        rows = {name: str(load_recipe(name).get("description", "")) for name in available_recipes()}
+        typer.echo(f"scene recipes in {SCENES_DIR} (or pass a scene folder):")
+    else:
+        raise typer.BadParameter(
+            f"{what!r}: choose presets, planners, strategies or scenes", param_hint="WHAT"
+        )
+    width = max(map(len, rows))
+    for name, text in rows.items():
+        typer.echo(f"{name:<{width}}  {text}")
+
+
+def _first_line(doc: str | None) -> str:
+    return (doc or "").strip().splitlines()[0] if doc and doc.strip() else ""
 
 
 def report(

@@ -193,3 +193,47 @@ def test_a_path_that_is_not_utf8_is_echoed_not_a_traceback(run, tmp_path):
     assert done.returncode == 0, done.stderr.decode(errors="replace")
     assert done.stdout.endswith(b"caf\\udce9/report.md\n")
     assert os.path.isfile(out + b"/report.md")
+
+
+# --- list and print-config ----------------------------------------------------------------
+@pytest.mark.parametrize(
+    "what, expected",
+    [
+        ("presets", ["smoke", "quick", "study", "places", "paper"]),
+        ("planners", ["coverage", "local", "frontier", "optimisation", "sampling"]),
+        ("strategies", ["full", "semi", "self", "clicks"]),
+        ("scenes", ["default", "places", "places-source", "study"]),
+    ],
+)
+def test_list_names_what_exists_with_a_description(what, expected):
+    result = semial_cli("list", what)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    for name in expected:
+        line = next(line for line in lines if line.split()[:1] == [name])
+        assert len(line.split()) > 2, line  # a description follows the name
+
+
+def test_list_refuses_an_unknown_kind():
+    result = semial_cli("list", "robots")
+    assert result.exit_code == 2 and "choose presets, planners" in result.output
+
+
+def test_print_config_shows_the_resolved_config_and_touches_nothing(tmp_path):
+    import tomllib
+
+    from semial.campaign import CampaignConfig
+
+    out = tmp_path / "run"
+    result = semial_cli(
+        "campaign", "--preset", "places", "--planner", "coverage", "--set", "seed=2",
+        "--out", out, "--print-config",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    config = CampaignConfig.from_dict(tomllib.loads(result.output))
+    assert config == with_overrides(campaign_preset("places"), {"planner": "coverage", "seed": 2})
+    assert config.evaluation.layout == "tiled" and config.pretrain.scene == "places-source"
+    assert not out.exists()
+    assert semial_cli("campaign", "--print-config").exit_code == 0  # no --out needed
+    missing = semial_cli("campaign", "--preset", "smoke")
+    assert missing.exit_code == 2 and "--out" in missing.output
