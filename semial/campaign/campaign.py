@@ -20,7 +20,6 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from semial.campaign.clicks import answer_segments
 from semial.campaign.config import CampaignConfig
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import (
@@ -32,14 +31,15 @@ from semial.campaign.labels import (
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
 from semial.campaign.run_folder import RunFolder
+from semial.campaign.strategies import strategy_for
 from semial.campaign.world import TEST_SEED, World
 from semial.mapping import VoxelMap, load_map, save_map
-from semial.metrics import IGNORE_INDEX, score
+from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
-from semial.training import MODEL_PRESETS, SOURCE_HUMAN, TrainConfig, train
+from semial.training import MODEL_PRESETS, TrainConfig, train
 from sim3d.camera import Intrinsics
 from sim3d.recipes import check_scene
 
@@ -238,10 +238,10 @@ def _run(
         device=device,
         precision=config.precision,
     )
-    strategy = config.labelling.strategy
+    strategy = strategy_for(config.labelling)
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
-        if strategy == "self":
+        if strategy.warms_up:
             model = _self_warmup(config, world, model, run, progress)
             save_checkpoint(
                 run.root / "checkpoints" / "warmup.pt",
@@ -255,7 +255,7 @@ def _run(
         console.log(f"resuming after mission {done - 1}")
     warm = run.state().get("warmup_cost", {"images": 0, "pixels": 0})
     # Re-training starts from the pre-trained model (``self``: the warmed-up one).
-    base = run.root / "checkpoints" / "warmup.pt" if strategy == "self" else pretrained
+    base = run.root / "checkpoints" / "warmup.pt" if strategy.warms_up else pretrained
 
     rows = list(run.state()["missions"])
     for m in range(done, config.missions):
@@ -291,31 +291,25 @@ def _run(
                 capture_start=m == 0,  # later missions start where mission 0 did
             )
         console.log(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
-        new = label_by_human(store, log.frame_keys, config.labelling, k, rng)
+        new = label_by_human(store, log.frame_keys, strategy, k, rng)
         human.update(new)
         run.save_arrays("labels", m, **{key.replace("/", "|"): v for key, v in new.items()})
         clicks = int(rows[-1].get("human_clicks", 0)) if rows else 0
-        if strategy == "clicks":
-            with console.status(f"mission {m}: segments shown to the annotator"):
-                answers = answer_segments(
-                    vmap,
-                    store,
-                    world.intrinsics,
-                    config.labelling.clicks,
-                    np.random.default_rng([config.seed, m, CLICK_STREAM]),
-                )
+        with console.status(f"mission {m}: questions to the annotator"):
+            answers = strategy.answer_segments(
+                vmap, store, world.intrinsics, np.random.default_rng([config.seed, m, CLICK_STREAM])
+            )
+        if answers is not None:
             run.save_arrays("clicks", m, **answers.to_arrays())
             clicks += len(answers)
             console.log(f"mission {m}: {len(answers)} segments answered")
 
-        train_data, train_keys = training_set(
-            store, human, vmap, config.labelling, world.intrinsics, rng
-        )
+        train_data, train_keys = training_set(store, human, vmap, strategy, world.intrinsics, rng)
         mission_keys = set(log.frame_keys)
         add_training_counts(
             vmap, store, [key for key in train_keys if key in mission_keys], world.intrinsics
         )
-        if strategy == "clicks":
+        if answers is not None:  # every answered voxel counts once more
             vmap.add_train_counts(answers.voxel_ids, 1.0)
         console.log(f"mission {m}: training on {len(train_data)} images")
         if config.retrain == "pretrained":
@@ -350,16 +344,13 @@ def _run(
 
         with console.status(f"mission {m}: evaluating on {len(world.test_rgb)} test images"):
             scores = _evaluate(config, world, model)
-        if strategy == "clicks":  # human labels rendered from the map's answered voxels
-            labelled = [sample.count(SOURCE_HUMAN) for sample in train_data]
-        else:
-            labelled = [int((v != IGNORE_INDEX).sum()) for v in human.values()]
+        labelled = strategy.labelled_pixels(train_data, human)
         human_images = sum(1 for n in labelled if n) + warm["images"]
         human_pixels = sum(labelled) + warm["pixels"]
         row = {
             "mission": m,
             "planner": config.planner,
-            "strategy": strategy,
+            "strategy": strategy.name,
             "seed": config.seed,
             "human_images": human_images,
             "human_pixels": human_pixels,

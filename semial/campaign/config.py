@@ -20,7 +20,8 @@ import os
 from dataclasses import field
 from typing import Annotated, Any, Literal
 
-from pydantic import Field
+import numpy as np
+from pydantic import Field, field_validator
 from pydantic.dataclasses import dataclass
 
 from semial.config_io import STRICT, ConfigError, from_plain, to_plain
@@ -40,7 +41,6 @@ __all__ = [
     "MissionConfig",
     "PRESETS",
     "PRESET_DESCRIPTIONS",
-    "STRATEGY_DESCRIPTIONS",
     "PretrainConfig",
     "campaign_preset",
     "merge_overrides",
@@ -49,7 +49,8 @@ __all__ = [
 ]
 
 STRATEGIES = ("full", "semi", "self", "clicks")
-"""Labelling strategies: dense human labels; sparse human + sparse pseudo; pseudo only;
+"""The built-in labelling strategies (classes in :mod:`semial.campaign.strategies`, where
+more can be registered): dense human labels; sparse human + sparse pseudo; pseudo only;
 one-click labels of map segments + sparse pseudo."""
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -148,10 +149,11 @@ class LabelCostConfig:
 class LabellingConfig:
     """Who labels what after each mission."""
 
-    strategy: Literal["full", "semi", "self", "clicks"] = "semi"
-    """``full`` dense human labels; ``semi`` sparse human + sparse pseudo; ``self`` pseudo
-    labels only, after an in-domain warm-up on a few dense human-labelled images;
-    ``clicks`` one-click labels of map segments (``clicks``) + sparse pseudo as ``semi``."""
+    strategy: Annotated[str, Field(min_length=1)] = "semi"
+    """A registered strategy (:mod:`semial.campaign.strategies`): ``full`` dense human
+    labels; ``semi`` sparse human + sparse pseudo; ``self`` pseudo labels only, after an
+    in-domain warm-up on a few dense human-labelled images; ``clicks`` one-click labels of
+    map segments (``clicks``) + sparse pseudo as ``semi``."""
     human_alpha: Annotated[int, Field(ge=1)] = 1000
     """Sparse human labels: pixels drawn at random from the top human_beta, per 400 x 400 px
     image (the reference's 1000 = 0.625 %); scaled with the image area."""
@@ -172,6 +174,18 @@ class LabellingConfig:
     """``clicks`` only: the click budget, which segments are shown, the annotator's errors."""
     cost: LabelCostConfig = field(default_factory=LabelCostConfig)
     """Seconds of human work per label, for the ``human_seconds`` of every strategy."""
+
+    @field_validator("strategy")
+    @classmethod
+    def _registered(cls, value: str) -> str:
+        # The registry is imported here, not at module level: its classes import this module.
+        from semial.campaign.strategies import strategy_names
+
+        if value not in strategy_names():
+            raise ValueError(
+                f"unknown strategy {value!r}; choose one of {', '.join(strategy_names())}"
+            )
+        return value
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -307,6 +321,18 @@ class CampaignConfig:
                 f"{self.retrain_steps}"
             )
         planner_config(CAMPAIGN_PLANNERS[self.planner], **self.planner_options)
+        # The protocol's hook, tried now: a planner without it fails here, not mid-campaign.
+        from semial.campaign.protocol import mission_planner
+
+        mission_planner(
+            self.planner,
+            self.planner_options,
+            0,
+            np.zeros(3),
+            (100.0, 100.0),
+            self.mission.altitude_m,
+            self.mission.altitude_choice,
+        )
 
     @property
     def retrain_budget(self) -> int:
@@ -427,14 +453,6 @@ PRESET_DESCRIPTIONS = {
     "paper": "the reference's numbers: 10 missions of 1800 s, 400 px, full width (a GPU)",
 }
 """One line per preset, for ``semial list presets``."""
-
-STRATEGY_DESCRIPTIONS = {
-    "full": "dense human labels of every collected image",
-    "semi": "sparse human labels (region impurity) plus sparse pseudo labels from the map",
-    "self": "pseudo labels from the map only, after a small human warm-up set",
-    "clicks": "one-click human labels of map segments plus sparse pseudo labels",
-}
-"""One line per labelling strategy, for ``semial list strategies``."""
 
 
 def campaign_preset(name: str) -> CampaignConfig:

@@ -1,6 +1,6 @@
 """Labelling after a mission: who labels which pixels of which collected images.
 
-Strategies (as the reference):
+Strategies (as the reference; each a class in :mod:`semial.campaign.strategies`):
 
 * ``full``: dense human labels on every waypoint image; nothing else is trained on;
 * ``semi``: sparse human labels (region impurity, alpha scaled with the image area) on the
@@ -27,10 +27,10 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from semial.campaign.clicks import click_labels
 from semial.campaign.config import LabellingConfig
 from semial.campaign.frames import FrameStore
-from semial.labelling import LabelSelection, human_labels, pseudo_labels, scaled_alpha
+from semial.campaign.strategies import Strategy, strategy_for
+from semial.labelling import LabelSelection, pseudo_labels, scaled_alpha
 from semial.mapping import VoxelMap
 from semial.metrics import IGNORE_INDEX
 from semial.training import LabelledSet, Sample, merge_labels
@@ -39,28 +39,31 @@ from sim3d.camera import Intrinsics
 __all__ = ["add_training_counts", "human_seconds", "label_by_human", "training_set"]
 
 
+def _strategy(strategy: Strategy | LabellingConfig) -> Strategy:
+    return strategy if isinstance(strategy, Strategy) else strategy_for(strategy)
+
+
 def label_by_human(
     store: FrameStore,
     keys: Iterable[str],
-    config: LabellingConfig,
+    strategy: Strategy | LabellingConfig,
     num_classes: int,
     rng: np.random.Generator,
 ) -> dict[str, np.ndarray]:
     """Human labels (H, W) uint8 (IGNORE_INDEX = unlabelled) for the waypoint frames
-    among ``keys`` (none for ``self``, and for ``clicks``, whose labels live in the map)."""
+    among ``keys``, by the strategy (none for ``self``, and for ``clicks``, whose labels
+    live in the map)."""
+    strategy = _strategy(strategy)
     out: dict[str, np.ndarray] = {}
-    if config.strategy in ("self", "clicks"):
+    if not strategy.labels_waypoints:
         return out
     for key in keys:
         frame = store.load(key)
         if frame.kind != "waypoint":
             continue
-        if config.strategy == "full":
-            out[key] = frame.labels.copy()
-            continue
-        alpha = scaled_alpha(config.human_alpha, frame.labels.size)
-        selection = LabelSelection(alpha=alpha, beta=config.human_beta)
-        out[key] = human_labels(frame.pred, frame.labels, num_classes, selection, rng)
+        labels = strategy.label_frame(frame, num_classes, rng)
+        if labels is not None:
+            out[key] = labels
     return out
 
 
@@ -79,49 +82,34 @@ def add_training_counts(
     return total
 
 
-def _pseudo_wanted(config: LabellingConfig, kind: str, has_human: bool) -> bool:
-    if config.strategy == "full":
-        return False
-    if config.strategy == "self" or config.pseudo_images == "all":
-        return True
-    if config.strategy == "clicks":
-        return kind == "stream"
-    return kind == "stream" and not has_human
-
-
 def human_seconds(
     config: LabellingConfig, human_images: int, human_pixels: int, clicks: int
 ) -> float:
     """Seconds of human work so far under ``config.strategy``: dense images for ``full``
     (and ``self``, whose human images are its dense warm-up set), sparse pixels for
     ``semi``, answered segments for ``clicks`` (the pixels they label come free)."""
-    cost, strategy = config.cost, config.strategy
-    dense = human_images if strategy in ("full", "self") else 0
-    sparse = human_pixels if strategy == "semi" else 0
-    return cost.seconds(dense, sparse, clicks if strategy == "clicks" else 0)
+    return strategy_for(config).seconds(config.cost, human_images, human_pixels, clicks)
 
 
 def training_set(
     store: FrameStore,
     human: dict[str, np.ndarray],
     vmap: VoxelMap,
-    config: LabellingConfig,
+    strategy: Strategy | LabellingConfig,
     intrinsics: Intrinsics,
     rng: np.random.Generator,
 ) -> tuple[LabelledSet, list[str]]:
     """Samples of every stored image that gets labels under the strategy (see the module
     docstring), with their keys in the same order. ``clicks`` takes its human labels from
     the map's fixed human classes, not from ``human``."""
+    strategy = _strategy(strategy)
+    config = strategy.config
     samples, keys = [], []
     for key in store.keys():
         frame = store.load(key)
-        view = None
-        if config.strategy == "clicks":
-            view = vmap.render(frame.pose, intrinsics)
-            lab_h = click_labels(view, vmap)
-        else:
-            lab_h = human.get(key)
-        if not _pseudo_wanted(config, frame.kind, lab_h is not None):
+        view = vmap.render(frame.pose, intrinsics) if strategy.needs_map_view else None
+        lab_h = strategy.human_of(key, human, view, vmap)
+        if not strategy.wants_pseudo(frame.kind, lab_h is not None):
             if lab_h is not None and (lab_h != IGNORE_INDEX).any():
                 samples.append(Sample.from_labels(frame.rgb, lab_h))
                 keys.append(key)
@@ -130,9 +118,7 @@ def training_set(
         selection = LabelSelection(alpha=alpha, beta=config.pseudo_beta)
         if view is None:
             view = vmap.render(frame.pose, intrinsics)
-        candidates = view.observed
-        if config.strategy == "clicks":  # pseudo labels only where no answer labels a pixel
-            candidates = candidates & (lab_h == IGNORE_INDEX)
+        candidates = strategy.pseudo_candidates(view, lab_h)
         lab_p = pseudo_labels(view.labels, view.uncertainty, candidates, selection, rng)
         if lab_h is None:
             lab_h = np.full(frame.labels.shape, IGNORE_INDEX, np.uint8)

@@ -37,15 +37,6 @@ CAMPAIGN_PLANNERS: dict[str, str] = {name: name for name in PLANNERS} | {
 REFERENCE_SPACINGS_M = (30.0, 50.0, 70.0)
 """The reference lawnmower's lane and waypoint spacing, cycled by mission."""
 
-_ALTITUDE_FIELDS = {
-    "coverage": "altitude_m",
-    "local": "altitude_m",
-    "frontier": "altitudes_m",
-    "sampling": "altitudes_m",
-    "optimisation": "fixed_altitude_m",
-}
-"""Where each planner's config takes its flight height(s)."""
-
 
 def start_position(
     starts: tuple[tuple[float, float], ...], seed: int, size_m: tuple[float, float], z: float
@@ -76,8 +67,7 @@ def mission_planner(
     name = CAMPAIGN_PLANNERS[planner]
     protocol: dict = {}
     if not altitude_choice:
-        field = _ALTITUDE_FIELDS[name]
-        protocol[field] = (altitude_m,) if field == "altitudes_m" else altitude_m
+        protocol.update(PLANNERS[name].with_altitude(altitude_m))
     if planner == "coverage":
         protocol.update(
             altitude_m=altitude_m,

@@ -64,7 +64,9 @@ def campaign(
         typer.Option(help="smoke, quick, study, places or paper (semial list presets); quick."),
     ] = None,
     planner: Annotated[str | None, typer.Option(help="Planner name.")] = None,
-    strategy: Annotated[str | None, typer.Option(help="full, semi, self or clicks.")] = None,
+    strategy: Annotated[
+        str | None, typer.Option(help="full, semi, self or clicks (semial list strategies).")
+    ] = None,
     scene: Annotated[str | None, typer.Option(help="Scene folder, or recipe (default).")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of the run.")] = None,
     missions: Annotated[int | None, typer.Option(help="Number of missions.")] = None,
@@ -156,7 +158,7 @@ def list_(
 
     Example: semial list scenes
     """
-    from semial.campaign.config import PRESET_DESCRIPTIONS, PRESETS, STRATEGY_DESCRIPTIONS
+    from semial.campaign.config import PRESET_DESCRIPTIONS, PRESETS
 
     if what == "presets":
         rows = {name: PRESET_DESCRIPTIONS.get(name, "") for name in PRESETS}
@@ -166,7 +168,9 @@ def list_(
         rows = {name: _first_line(cls.__doc__) for name, cls in PLANNERS.items()}
         rows["coverage_rotating"] = "the lawnmower that changes its start corner every mission"
     elif what == "strategies":
-        rows = dict(STRATEGY_DESCRIPTIONS)
+        from semial.campaign.strategies import STRATEGY_TYPES
+
+        rows = {name: cls.description for name, cls in STRATEGY_TYPES.items()}
     elif what == "scenes":
         from sim3d.recipes import SCENES_DIR, available_recipes, load_recipe
 

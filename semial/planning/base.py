@@ -124,6 +124,12 @@ class PlannerConfig(Protocol):
 
     def build(self, ctx: PlanningContext) -> Planner: ...
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """Config options (plain data) that make the planner fly at ``altitude_m`` metres
+        only; campaigns use it to hold every planner at the mission altitude."""
+        ...
+
 
 def check_start(ctx: PlanningContext, position: np.ndarray) -> np.ndarray:
     """The start position as a (3,) float64 array, or StartError saying why it is unusable

@@ -92,6 +92,12 @@ class CoverageConfig:
     name: ClassVar[str] = "coverage"
     uses_map: ClassVar[bool] = False
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """The options that make this planner fly at ``altitude_m`` only (metres above the
+        datum): the campaign protocol's hook (:mod:`semial.campaign.protocol`)."""
+        return {"altitude_m": altitude_m}
+
     altitude_m: float = 30.0
     """Flight height above the datum, metres (the reference flies at 30 m)."""
     overlap: float = 0.2

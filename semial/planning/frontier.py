@@ -157,6 +157,12 @@ class FrontierConfig:
     name: ClassVar[str] = "frontier"
     uses_map: ClassVar[bool] = True
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """The options that make this planner fly at ``altitude_m`` only (metres above the
+        datum): the campaign protocol's hook (:mod:`semial.campaign.protocol`)."""
+        return {"altitudes_m": (altitude_m,)}
+
     spacing_m: float = 15.0
     """Edge of the frontier cells (one candidate xy per cell), metres."""
     altitudes_m: tuple[float, ...] = (20.0, 30.0, 45.0)

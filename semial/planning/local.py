@@ -84,6 +84,12 @@ class LocalConfig:
     name: ClassVar[str] = "local"
     uses_map: ClassVar[bool] = True
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """The options that make this planner fly at ``altitude_m`` only (metres above the
+        datum): the campaign protocol's hook (:mod:`semial.campaign.protocol`)."""
+        return {"altitude_m": altitude_m}
+
     altitude_m: float = 30.0
     """Flight height above the datum, metres (raised where the surface requires)."""
     step: float = 5 / 6

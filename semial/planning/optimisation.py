@@ -74,6 +74,12 @@ class OptimisationConfig:
     name: ClassVar[str] = "optimisation"
     uses_map: ClassVar[bool] = True
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """The options that make this planner fly at ``altitude_m`` only (metres above the
+        datum): the campaign protocol's hook (:mod:`semial.campaign.protocol`)."""
+        return {"fixed_altitude_m": altitude_m}
+
     horizon: int = 3
     """Waypoints optimised per step (fewer when the budget left is short)."""
     lattice_m: float = 30.0

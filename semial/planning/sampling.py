@@ -69,6 +69,12 @@ class SamplingConfig:
     name: ClassVar[str] = "sampling"
     uses_map: ClassVar[bool] = True
 
+    @classmethod
+    def with_altitude(cls, altitude_m: float) -> dict:
+        """The options that make this planner fly at ``altitude_m`` only (metres above the
+        datum): the campaign protocol's hook (:mod:`semial.campaign.protocol`)."""
+        return {"altitudes_m": (altitude_m,)}
+
     grid_m: float = 12.0
     """Grid unit of the motions, metres."""
     step_units: tuple[int, ...] = (1, 2)

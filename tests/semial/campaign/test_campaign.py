@@ -175,7 +175,7 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     ("overrides", "match"),
     [
         ({"planner": "zigzag"}, "planner: unknown planner 'zigzag'"),
-        ({"labelling": {"strategy": "lazy"}}, "labelling.strategy: input should be 'full', 'semi'"),
+        ({"labelling": {"strategy": "lazy"}}, "labelling.strategy: unknown strategy 'lazy'"),
         ({"mission": {"budget_s": 0}}, "mission.budget_s: input should be greater than 0"),
         ({"mission": {"budget_s": 1e308}}, "mission.budget_s: input should be less than or"),
         ({"mission": {"budgett_s": 10}}, r"unknown key\(s\) budgett_s .* budget_s"),
