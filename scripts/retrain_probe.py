@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.campaign import _evaluate, _train_config, mission_seed
+from semial.campaign.campaign import evaluate_model, retrain_config, mission_seed
 from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import training_set
@@ -136,7 +136,7 @@ def main() -> None:
     for steps, train_seed in itertools.product(args.steps, seeds):
         cfg = replace(config, retrain_steps=steps)
         model = load_checkpoint(base, num_classes=k, device="cpu").model
-        train_config = _train_config(cfg, train_seed)
+        train_config = retrain_config(cfg, train_seed)
         if args.batch_size:
             factor = args.batch_size / train_config.batch_size
             train_config = replace(
@@ -148,7 +148,7 @@ def main() -> None:
         start = time.perf_counter()
         result = train(model, data, world.validation, train_config)
         trained = time.perf_counter()
-        scores = _evaluate(cfg, world, model)
+        scores = evaluate_model(cfg, world, model)
         out = dict(
             run=args.run.name,
             label=args.label,

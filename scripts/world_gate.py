@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.campaign import _evaluate, _train_config
+from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
 from semial.campaign.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.protocol import nearest_corner
@@ -256,9 +256,9 @@ def main() -> None:
         )
         model = load_checkpoint(base, num_classes=world.scene.classes.num_classes).model
         start = time.perf_counter()
-        result = train(model, data, world.validation, _train_config(cfg, job["train_seed"]))
+        result = train(model, data, world.validation, retrain_config(cfg, job["train_seed"]))
         trained = time.perf_counter()
-        scores = _evaluate(cfg, world, model)
+        scores = evaluate_model(cfg, world, model)
         row = dict(
             job,
             scene=cfg.scene,

@@ -43,7 +43,7 @@ from semial.training import MODEL_PRESETS, TrainConfig, train
 from sim3d.camera import Intrinsics
 from sim3d.recipes import check_scene
 
-__all__ = ["CampaignResult", "environment", "run_campaign"]
+__all__ = ["CampaignResult", "environment", "evaluate_model", "retrain_config", "run_campaign"]
 
 CLICK_STREAM = 30_000
 """Third entry of the seed of mission m's clicks (``[seed, m, CLICK_STREAM]``): the clicks
@@ -63,7 +63,9 @@ def _predictor(config: CampaignConfig, model: ERFNet):
     return inference.build(model)
 
 
-def _evaluate(config: CampaignConfig, world: World, model: ERFNet) -> dict:
+def evaluate_model(config: CampaignConfig, world: World, model: ERFNet) -> dict:
+    """The model's scores on the world's test images (MC inference as the campaign's, with
+    the fixed test seed): mIoU, accuracy, ECE and per-class IoU (NaN: a class absent)."""
     probs = _predictor(config, model)(world.test_rgb, seed=TEST_SEED).probs
     s = score(world.test_labels, probs)
     return {"miou": s.miou, "accuracy": s.accuracy, "ece": s.ece, "iou": list(s.iou)}
@@ -88,7 +90,7 @@ def mission_seed(config: CampaignConfig, mission: int) -> int:
     return config.seed * 1000 + mission
 
 
-def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
+def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
     """Re-training to convergence: at most ``retrain_steps`` steps, validated every
     ``validate_every`` steps, stopped after ``patience`` validations without improvement
     (``plateau``: after the last of its learning-rate drops); the same for every strategy,
@@ -108,7 +110,7 @@ def _train_config(config: CampaignConfig, seed: int) -> TrainConfig:
     )
 
 
-def _refuse(
+def _fuse_again(
     vmap: VoxelMap,
     store: FrameStore,
     perceive: Perception,
@@ -249,7 +251,7 @@ def _run(
                 class_names=classes.names,
                 preset=config.model,
             )
-        run.save_baseline(_evaluate(config, world, model))
+        run.save_baseline(evaluate_model(config, world, model))
         vmap = world.empty_map(config)
     else:
         console.log(f"resuming after mission {done - 1}")
@@ -319,7 +321,7 @@ def _run(
             model,
             train_data,
             world.validation,
-            _train_config(config, mission_seed(config, m)),
+            retrain_config(config, mission_seed(config, m)),
             progress=progress,
         )
         train_time = time.perf_counter() - t_train
@@ -332,7 +334,7 @@ def _run(
         )
 
         with _bar(console) as bar:
-            _refuse(
+            _fuse_again(
                 vmap,
                 store,
                 Perception(_predictor(config, model), seed=mission_seed(config, m)),
@@ -343,7 +345,7 @@ def _run(
         run.save_arrays("paths", m, path=log.path_array(), waypoints=np.array(log.waypoints))
 
         with console.status(f"mission {m}: evaluating on {len(world.test_rgb)} test images"):
-            scores = _evaluate(config, world, model)
+            scores = evaluate_model(config, world, model)
         labelled = strategy.labelled_pixels(train_data, human)
         human_images = sum(1 for n in labelled if n) + warm["images"]
         human_pixels = sum(labelled) + warm["pixels"]
@@ -390,7 +392,7 @@ def _self_warmup(
     alt = config.mission.altitude_m
     poses = random_poses(world.area, n, (alt, alt), rng, random_yaw=False)
     data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
-    train(model, data, world.validation, _train_config(config, config.seed), progress=progress)
+    train(model, data, world.validation, retrain_config(config, config.seed), progress=progress)
     cost = data.label_cost()
     run.set_state("warmup_cost", {"images": cost.images, "pixels": cost.pixels})
     return model

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from semial.campaign import campaign_preset, with_overrides
-from semial.campaign.campaign import _train_config
+from semial.campaign.campaign import retrain_config
 from semial.campaign.world import World, class_mix
 from semial.metrics import IGNORE_INDEX
 
@@ -56,15 +56,15 @@ def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
     assert campaign_preset("study").precision == "auto"
     # as a run folder resolves it on a CPU without native bfloat16
     config = with_overrides(campaign_preset("study"), {"precision": "float32"})
-    cfg = _train_config(config, seed=7)
+    cfg = retrain_config(config, seed=7)
     assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 2000
     assert cfg.schedule == "plateau"  # the budget only caps it
     # a budget between two validations is rounded down to whole validation intervals
     odd = with_overrides(config, {"retrain_steps": 2010})
-    assert odd.retrain_budget == 2000 == _train_config(odd, seed=7).epochs * 20
+    assert odd.retrain_budget == 2000 == retrain_config(odd, seed=7).epochs * 20
     assert cfg.steps_per_epoch == config.validate_every and cfg.patience == config.patience
     semi = with_overrides(config, {"labelling": {"strategy": "semi"}})
-    assert _train_config(semi, seed=7) == cfg
+    assert retrain_config(semi, seed=7) == cfg
 
 
 def flat_scene(size_px=400, gsd=0.5):
