@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.campaign import evaluate_model, retrain_config, mission_seed
+from semial.campaign.campaign import evaluate_model, mission_seed, retrain_config
 from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import training_set
