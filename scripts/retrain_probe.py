@@ -55,8 +55,7 @@ def mission_training_set(run: RunFolder, mission: int) -> LabelledSet:
     0 .. ``mission`` (``full``: no pseudo labels, so the map is not needed)."""
     human: dict[str, np.ndarray] = {}
     for m in range(mission + 1):
-        data = run.load_arrays("labels", m)
-        human.update({key.replace("|", "/"): v for key, v in data.items()})
+        human.update(run.load_labels(m))
     store = FrameStore(run.root / "frames")
     rng = np.random.default_rng(0)  # unused: full labels draw nothing
     data, _ = training_set(store, human, None, run.config.labelling, None, rng)

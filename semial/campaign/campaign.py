@@ -223,8 +223,7 @@ def _run(
         model = load_checkpoint(run.path("checkpoints", done - 1, ".pt"), num_classes=k).model
         vmap = load_map(run.path("maps", done - 1, ".npz"))
         for m in range(done):
-            data = run.load_arrays("labels", m)
-            human.update({key.replace("|", "/"): v for key, v in data.items()})
+            human.update(run.load_labels(m))
         for key in store.keys():
             store.load(key)
         model = model.to(device)
@@ -295,7 +294,7 @@ def _run(
         console.log(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
         new = label_by_human(store, log.frame_keys, strategy, k, rng)
         human.update(new)
-        run.save_arrays("labels", m, **{key.replace("/", "|"): v for key, v in new.items()})
+        run.save_labels(m, new)
         clicks = int(rows[-1].get("human_clicks", 0)) if rows else 0
         with console.status(f"mission {m}: questions to the annotator"):
             answers = strategy.answer_segments(

@@ -308,6 +308,17 @@ class RunFolder:
     def load_arrays(self, kind: str, mission: int) -> dict[str, np.ndarray]:
         return read_arrays(self.path(kind, mission, ".npz"))
 
+    def save_labels(self, mission: int, labels: dict[str, np.ndarray]) -> Path:
+        """The human labels of mission ``mission`` by frame key ("mission_XX/NNNN"); npz
+        names cannot hold "/", so the file stores them with "|"."""
+        return self.save_arrays(
+            "labels", mission, **{k.replace("/", "|"): v for k, v in labels.items()}
+        )
+
+    def load_labels(self, mission: int) -> dict[str, np.ndarray]:
+        """The human labels :meth:`save_labels` wrote, by frame key."""
+        return {k.replace("|", "/"): v for k, v in self.load_arrays("labels", mission).items()}
+
 
 def read_arrays(path: Path) -> dict[str, np.ndarray]:
     """Every array of the run folder's ``.npz`` file ``path``; a damaged or truncated file
