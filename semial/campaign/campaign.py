@@ -10,8 +10,7 @@ are the ones written to the run folder by the mission before.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from semial.campaign.run_folder import RunFolder
 from semial.campaign.strategies import strategy_for
 from semial.campaign.world import TEST_SEED, World
 from semial.mapping import VoxelMap, load_map, save_map
+from semial.mapping.threads import torch_threads
 from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
@@ -134,17 +134,6 @@ def _fuse_again(
     progress.remove_task(task)
 
 
-@contextmanager
-def _torch_threads(threads: int) -> Iterator[None]:
-    """Run with ``threads`` torch threads (results depend on it), then restore the count."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def environment(device: torch.device) -> dict:
     """What a run records about where it ran: threads, device (and whether it computes
     bfloat16 natively), code and library versions."""
@@ -196,7 +185,7 @@ def run_campaign(
     where = resolve_device(device or stored.device)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
-        _torch_threads(run.config.threads),
+        torch_threads(run.config.threads),  # results depend on the thread count
     ):
         rows = _run(run, where, progress, on_waypoint, console)
     return CampaignResult(run.root, rows)

@@ -24,8 +24,8 @@ its own Open3D scene built when a ray next reaches it. Unchanged tiles are cast 
 scenes of ``UNIT_TILES`` x ``UNIT_TILES`` tiles (a process can hold only ~1000 Open3D
 scenes; a 900 m map has 2209 tiles), which rays meeting no changed tile keep using. So a
 mission step pays for the tiles it changed, not for the map: one scene of all tiles,
-rebuilt whole by Open3D whenever geometry is added (~0.4 us per triangle here), cost
-~0.1-0.8 s per step on a 300 m town and ~3-8 s on a 900 m world.
+rebuilt whole by Open3D whenever geometry is added, cost a rebuild of the whole map per
+step (``benchmarks/bench_scale.py`` measures both on a 300 m town and a 900 m world).
 
 Hits -> voxels. A hit point is pushed a hundredth of a voxel further along its ray, into
 the solid below the surface. At or above the column's top voxel it is that voxel; on a
@@ -64,7 +64,7 @@ UNIT_TILES = 4
 at 0.3 m are 77 m squares, 144 of them over a 900 m map."""
 MERGE_AFTER = 2
 """Updates after which a unit that fusion no longer changes is cast merged again: tiles cast
-on their own cost rays ~2x as much as merged scenes, rebuilding a unit ~20 ms once."""
+on their own cost rays about twice as much as merged scenes, and a unit is rebuilt once."""
 MAX_SCENES = 400
 """Scenes a map's surface holds at most (with the world renderer's 150, well under the
 ~1000 a process can hold)."""

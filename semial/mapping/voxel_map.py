@@ -26,12 +26,12 @@ involves (:attr:`VoxelMap.tile_versions`), so that the surface and the planners 
 the tiles that changed since they last looked. It also keeps the number of observed voxels
 and the exact (fixed-point) sum of their uncertainties, so their mean costs nothing.
 
-Why not Open3D's ``core.HashMap`` or ``VoxelBlockGrid``: measured on this 2-core machine,
-HashMap ``find`` of 40k keys in a 10M-entry map took ~20 ms and ``activate`` of 40k new
-keys ~48 ms, at ~125 B per entry; our index (compiled probing, numba) inserts 48k keys into
-a 1.4M-voxel map in ~1.4 ms at 12-20 B per entry. VoxelBlockGrid allocates dense 8^3 (or
-16^3) blocks, but an aerial surface fills about one z layer of a block, so most of each
-block would be empty (about 8x the memory).
+Why not Open3D's ``core.HashMap`` or ``VoxelBlockGrid``: when this index was chosen,
+HashMap's ``find`` and ``activate`` of a frame's keys took over ten times as long as this
+compiled probing (numba) and about six times the memory per entry
+(``benchmarks/bench_mapping.py`` times the index on the machine at hand). VoxelBlockGrid
+allocates dense 8^3 (or 16^3) blocks, but an aerial surface fills about one z layer of a
+block, so most of each block would be empty (about 8x the memory).
 
 Fusion of one frame aggregates all pixels of one voxel before it touches the map, in two
 compiled passes (:mod:`semial.mapping.kernels`): the first back-projects the valid pixels,
