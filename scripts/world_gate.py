@@ -129,11 +129,14 @@ def clustered_poses(world: World, config: CampaignConfig, n: int) -> np.ndarray:
 
 
 def trainings(capacity: bool) -> list[dict]:
-    """Every training of the gate as (variant, images, train_seed, model) keys."""
+    """Every training of the gate as (variant, images, train_seed, model) keys, in the order
+    they run: the gate's terms (spread 40 and 160, clustered 40) before spread 320."""
+    # The cells of the two gate terms first, then the rest of the curve.
+    cells = [("spread", n) for n in SPREAD_SIZES[:2]] + [("clustered", n) for n in CLUSTERED_SIZES]
+    cells += [("spread", n) for n in SPREAD_SIZES[2:]]
     out = [
         dict(variant=v, images=n, train_seed=s, model="study")
-        for v, sizes in (("spread", SPREAD_SIZES), ("clustered", CLUSTERED_SIZES))
-        for n in sizes
+        for v, n in cells
         for s in TRAIN_SEEDS
     ]
     if capacity:

@@ -22,6 +22,8 @@ def test_the_thresholds_are_the_pre_registered_ones():
     assert gate.TRAIN_SEEDS == (1, 2)
     keys = [gate.key_of(t) for t in gate.trainings(capacity=True)]
     assert len(keys) == 9 and keys[-1] == ("spread", 320, 1, "paper")
+    # the gate's terms first: spread 40, 160 and clustered 40 before spread 320
+    assert [k[:2] for k in keys[:6:2]] == [("spread", 40), ("spread", 160), ("clustered", 40)]
 
 
 def rows_of(cells):
@@ -66,7 +68,7 @@ def test_a_tiny_gate_runs_every_training_once_and_resumes(tmp_path, monkeypatch,
         ("spread", 4, 1, "study"),
         ("spread", 8, 1, "study"),
         ("clustered", 4, 1, "study"),
-    ]
+    ]  # with 2 spread sizes there is no third to run after the clustered views
     for r in rows:
         assert 0 < r["miou"] <= 1 and 0 < r["steps"] <= 20 and r["validation_images"] == 4
         assert r["scene"] == "smoke" and len(r["iou"]) == len(r["class_names"]) == 6
