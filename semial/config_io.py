@@ -13,7 +13,8 @@ constraints once, beside their docstrings, and plain stdlib dataclasses elsewher
 code (map, flight, planner configs) are validated by the same call.
 
 TOML has no null, so ``to_plain`` leaves out fields that are None and whose default is None
-too (loading restores them); a None anywhere else is an error.
+too (loading restores them); a None anywhere else is an error. The other way, a field whose
+type admits None takes the string ``"none"`` as None (``--set evaluation.scene=none``).
 """
 
 from __future__ import annotations
@@ -104,6 +105,27 @@ def _check_keys_and_numbers(cls: type, data: Any, path: str) -> None:
             _check_finite(value, where)
 
 
+def _nones(cls: type, data: dict) -> dict:
+    """``data`` with the string "none" (any case) replaced by None in the fields of ``cls``
+    (recursively) whose type admits None: TOML and ``--set`` cannot write a null."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    out = dict(data)
+    for key, value in data.items():
+        hint = hints[key]
+        sub = _dataclass_in(hint)
+        if sub is not None and isinstance(value, dict):
+            out[key] = _nones(sub, value)
+        elif isinstance(value, str) and value.lower() == "none" and _admits_none(hint):
+            out[key] = None
+    return out
+
+
+def _admits_none(hint: Any) -> bool:
+    if typing.get_origin(hint) is typing.Annotated:
+        hint = typing.get_args(hint)[0]
+    return type(None) in typing.get_args(hint)
+
+
 def _check_finite(value: Any, where: str) -> None:
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{where}: must be a finite number, got {value}")
@@ -144,6 +166,7 @@ def from_plain(cls: type[T], data: dict, where: str | None = None) -> T:
     keys are named from the root, as ``--set`` spells them (``mission.budget_s``)."""
     root = where or ""
     _check_keys_and_numbers(cls, data, root)
+    data = _nones(cls, data)
     try:
         text = json.dumps(data, default=str)
     except ValueError as err:

@@ -43,7 +43,14 @@ from semial.training import MODEL_PRESETS, TrainConfig, train
 from sim3d.camera import Intrinsics
 from sim3d.recipes import check_scene
 
-__all__ = ["CampaignResult", "environment", "evaluate_model", "retrain_config", "run_campaign"]
+__all__ = [
+    "CampaignResult",
+    "environment",
+    "evaluate_model",
+    "retrain_config",
+    "run_campaign",
+    "scene_roles",
+]
 
 CLICK_STREAM = 30_000
 """Third entry of the seed of mission m's clicks (``[seed, m, CLICK_STREAM]``): the clicks
@@ -157,6 +164,27 @@ def _bar(console: Console) -> Progress:
     )
 
 
+def scene_roles(config: CampaignConfig) -> list[str]:
+    """What the campaign flies, is scored on and pre-trains on, one line each; a warning
+    line where an imported scene (a folder) is scored on a procedural test town."""
+    e = config.evaluation
+    test = (
+        f"a held-out strip of {config.scene!r} ({e.test_fraction:.0%} of its width, not flown)"
+        if e.scene is None
+        else repr(e.scene)
+    )
+    lines = [
+        f"flying {config.scene!r}; test set: {test}; pre-training on {config.pretrain.scene!r}"
+    ]
+    imported = (Path(config.scene) / "scene.toml").is_file()
+    if imported and e.scene is not None and not (Path(e.scene) / "scene.toml").is_file():
+        lines.append(
+            f"warning: the imported scene {config.scene!r} is scored on the procedural test "
+            f"town {e.scene!r}; set evaluation.scene=none for a held-out strip of its own"
+        )
+    return lines
+
+
 def run_campaign(
     config: CampaignConfig | None,
     out: str | Path,
@@ -183,6 +211,8 @@ def run_campaign(
         if spec is not None:
             check_scene(spec)
     where = resolve_device(device or stored.device)
+    for line in scene_roles(stored):
+        console.log(line)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
         torch_threads(run.config.threads),  # results depend on the thread count

@@ -477,7 +477,17 @@ def merge_overrides(base: dict, new: dict) -> dict:
 
 def with_overrides(config: CampaignConfig, overrides: dict) -> CampaignConfig:
     """``config`` with some (nested) fields replaced; unknown keys and values that are not
-    allowed raise ConfigError naming the key."""
+    allowed raise ConfigError naming the key.
+
+    The test set follows the flown scene: overrides that change ``scene`` but name no
+    ``evaluation.scene`` score the campaign on a held-out strip of the new scene
+    (``evaluation.scene`` None), not on the test town the preset chose for its own scene (a
+    user's imported scene was scored on a procedural town before, silently)."""
     if not isinstance(overrides, dict):
         raise ConfigError(f"overrides must be a table of config keys, got {overrides!r}")
-    return from_plain(CampaignConfig, merge_overrides(to_plain(config), overrides))
+    merged = merge_overrides(to_plain(config), overrides)
+    evaluation = overrides.get("evaluation")
+    names_test = isinstance(evaluation, dict) and "scene" in evaluation
+    if "scene" in overrides and overrides["scene"] != config.scene and not names_test:
+        merged["evaluation"] = {**merged.get("evaluation", {}), "scene": None}
+    return from_plain(CampaignConfig, merged)
