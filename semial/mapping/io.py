@@ -38,7 +38,7 @@ def save_map(vmap: VoxelMap, path: str | os.PathLike) -> Path:
     lo, _ = vmap.bounds
     arrays = vmap.state()
     arrays["bounds_min"] = lo
-    arrays["bounds_max"] = vmap._requested_max
+    arrays["bounds_max"] = vmap.requested_max
     arrays["num_classes"] = np.array(vmap.num_classes)
     arrays["format_version"] = np.array(FORMAT_VERSION)
     arrays["config_toml"] = np.array(tomli_w.dumps(vmap.config.to_dict()))

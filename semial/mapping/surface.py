@@ -319,11 +319,11 @@ class Surface:
             (1.0 / vmap.res).astype(np.float32),
             np.float32(0.01 * vmap.res.min()),
             np.asarray(vmap.shape, np.int64),
-            vmap._columns,
+            vmap.layers.columns,
             index.table,
             index.bits,
             index.keys,
-            vmap._hits,
+            vmap.layers.hits,
         )
 
     def visible(self, poses: np.ndarray, intrinsics: Intrinsics) -> Visibility:
@@ -339,10 +339,10 @@ class Surface:
         ids = ids.reshape(-1)
         sel = np.maximum(ids, 0)
         with one_torch_thread():  # torch's vectorised exp: ~3x numpy's float32 exp here
-            log_probs = torch.from_numpy(vmap._log_probs)
+            log_probs = torch.from_numpy(vmap.layers.log_probs)
             probs = log_probs.index_select(0, torch.from_numpy(sel)).exp_().numpy()
         labels, uncertainty, depth = kernels.render_layers(
-            ids, t.reshape(-1), vmap._labels, vmap._uncertainty, probs
+            ids, t.reshape(-1), vmap.layers.labels, vmap.layers.uncertainty, probs
         )
         ids = ids.reshape(hw)
         labels, uncertainty, depth = (a.reshape(hw) for a in (labels, uncertainty, depth))

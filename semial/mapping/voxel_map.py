@@ -54,6 +54,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -161,6 +162,22 @@ class VoxelMapConfig:
         return asdict(self)
 
 
+class MapLayers(NamedTuple):
+    """The raw layer buffers of a :class:`VoxelMap` (see :attr:`VoxelMap.layers`); voxel
+    ``i``'s values are row ``i``."""
+
+    columns: np.ndarray
+    """(nx * ny, 3) int32 per map column: top voxel, fields of :mod:`semial.mapping.kernels`."""
+    hits: np.ndarray
+    """(capacity,) uint32 observations of each voxel."""
+    log_probs: np.ndarray
+    """(capacity, K) float32 log class belief."""
+    labels: np.ndarray
+    """(capacity,) uint8 most likely class."""
+    uncertainty: np.ndarray
+    """(capacity,) float32 fused model uncertainty."""
+
+
 class VoxelMap:
     """Sparse semantic voxel map; see the module docstring for layers and update rules."""
 
@@ -211,6 +228,25 @@ class VoxelMap:
         self._slots: np.ndarray | None = None
         self._surface = None
         self._human = np.zeros(0, np.uint8)  # fixed human classes, see set_human_class
+
+    # --- the layers, read-only, for the surface and the kernels ----------------------------
+    @property
+    def layers(self) -> MapLayers:
+        """The map's raw layer buffers, shared, not copied: read them, never write them
+        (fusion owns them). Rows past :attr:`num_voxels` are unused capacity."""
+        return MapLayers(
+            columns=self._columns,
+            hits=self._hits,
+            log_probs=self._log_probs,
+            labels=self._labels,
+            uncertainty=self._uncertainty,
+        )
+
+    @property
+    def requested_max(self) -> np.ndarray:
+        """(3,) the upper bounds the map was asked for, metres (:attr:`bounds` rounds them
+        up to whole voxels); saved with the map so that a loaded map has the same grid."""
+        return self._requested_max.copy()
 
     # --- geometry -------------------------------------------------------------------------
     @property
