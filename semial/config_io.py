@@ -5,7 +5,8 @@ refused with the list of keys that exist, and every value is checked by pydantic
 field's type hint (a bool is not an int, a tuple has its length, ``Annotated`` ranges and
 ``Literal`` choices hold) and by the dataclass's own ``__post_init__`` (cross-field checks).
 Every problem is reported at once, each naming its key (as ``--set`` spells it), the value
-given and what is allowed.
+given and what is allowed: first every unknown key and non-finite number in any table,
+then, once those are right, every value the fields' types refuse.
 
 pydantic was chosen over cattrs because it also checks ranges and choices declared on the
 fields themselves (``Annotated[float, Field(gt=0)]``), so config classes state their
@@ -83,26 +84,30 @@ def _dataclass_in(tp: Any) -> type | None:
     return None
 
 
-def _check_keys_and_numbers(cls: type, data: Any, path: str) -> None:
-    """Unknown keys (naming the ones that exist) and non-finite numbers, recursively;
-    ``path`` is the dotted key of ``data`` ("" at the root)."""
+def _check_keys_and_numbers(cls: type, data: Any, path: str) -> list[str]:
+    """Problems (unknown keys, naming the ones that exist; non-finite numbers), all of
+    them, recursively; ``path`` is the dotted key of ``data`` ("" at the root)."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{path or 'config'} must be a table of settings, got {data!r}")
+        return [f"{path or 'config'} must be a table of settings, got {data!r}"]
+    problems = []
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(
+        problems.append(
             f"unknown key(s) {', '.join(unknown)} in {path or cls.__name__}; the keys that "
             f"exist are: {', '.join(fields)}"
         )
     hints = typing.get_type_hints(cls, include_extras=True)
     for key, value in data.items():
+        if key not in fields:
+            continue
         sub = _dataclass_in(hints[key])
         where = f"{path}.{key}" if path else key
         if sub is not None and isinstance(value, dict):
-            _check_keys_and_numbers(sub, value, where)
+            problems += _check_keys_and_numbers(sub, value, where)
         else:
-            _check_finite(value, where)
+            problems += _check_finite(value, where)
+    return problems
 
 
 def _nones(cls: type, data: dict) -> dict:
@@ -126,15 +131,17 @@ def _admits_none(hint: Any) -> bool:
     return type(None) in typing.get_args(hint)
 
 
-def _check_finite(value: Any, where: str) -> None:
+def _check_finite(value: Any, where: str) -> list[str]:
     if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"{where}: must be a finite number, got {value}")
+        return [f"{where}: must be a finite number, got {value}"]
+    problems = []
     if isinstance(value, list | tuple):
         for v in value:
-            _check_finite(v, where)
+            problems += _check_finite(v, where)
     if isinstance(value, dict):
         for k, v in value.items():
-            _check_finite(v, f"{where}.{k}")
+            problems += _check_finite(v, f"{where}.{k}")
+    return problems[:1] if isinstance(value, list | tuple) else problems
 
 
 @cache
@@ -165,7 +172,9 @@ def from_plain(cls: type[T], data: dict, where: str | None = None) -> T:
     ``where`` prefixes the key names in messages (e.g. ``planner_options``); by default
     keys are named from the root, as ``--set`` spells them (``mission.budget_s``)."""
     root = where or ""
-    _check_keys_and_numbers(cls, data, root)
+    problems = _check_keys_and_numbers(cls, data, root)
+    if problems:  # the values' own checks follow once the keys and numbers are right
+        raise ConfigError("; ".join(problems))
     data = _nones(cls, data)
     try:
         text = json.dumps(data, default=str)

@@ -70,6 +70,21 @@ def test_every_problem_is_reported_at_once():
         assert key in str(err.value)
 
 
+def test_every_unknown_key_and_bad_number_is_reported_at_once():
+    with pytest.raises(ConfigError) as err:
+        from_plain(Outer, {"nmae": "x", "inner": {"alhpa": 3, "beta": float("inf")}})
+    text = str(err.value)
+    assert "unknown key(s) nmae in Outer" in text and "unknown key(s) alhpa in inner" in text
+    assert "inner.beta: must be a finite number, got inf" in text and text.count(";") >= 2
+
+
+def test_none_is_written_as_the_string_none_where_a_field_admits_it():
+    assert from_plain(Outer, {"inner": {"limit": "none"}}).inner.limit is None
+    with pytest.raises(ConfigError, match="name: input should be a valid string, got None"):
+        from_plain(Outer, {"name": None})
+    assert from_plain(Outer, {"name": "none"}).name == "none"  # a str field keeps the text
+
+
 def test_ints_are_floats_but_not_the_other_way():
     cfg = from_plain(Outer, {"inner": {"beta": 1}, "start": [0, 1]})
     assert cfg.inner.beta == 1.0 and isinstance(cfg.inner.beta, float)
