@@ -81,13 +81,25 @@ def _flat(table: dict, prefix: str = "") -> dict:
 
 def label_settings(runs: list[RunRecord]) -> list[str]:
     """Set each run's ``setting`` to the values of the config keys that differ between the
-    runs (besides :data:`_NOT_A_SETTING`), so that a sweep over any key is reported per
-    value instead of pooled as if its runs were seeds. Returns the differing keys."""
+    runs (besides :data:`_NOT_A_SETTING`; a ``labelling`` key only where it differs between
+    runs of one strategy), so that a sweep over any key is reported per value instead of
+    pooled as if its runs were seeds. Returns the differing keys."""
     from semial.config_io import to_plain
 
     flats = [_flat(to_plain(r.config)) for r in runs]
     keys = sorted({k for f in flats for k in f} - _NOT_A_SETTING)
-    differing = [k for k in keys if len({f.get(k) for f in flats}) > 1]
+
+    def differs(key: str) -> bool:
+        if not key.startswith("labelling."):
+            return len({f.get(key) for f in flats}) > 1
+        # A labelling detail that differs only between strategies (clicks' budget beside
+        # semi runs) belongs to the strategy, which names the group already.
+        by_strategy = defaultdict(set)
+        for run, flat in zip(runs, flats, strict=True):
+            by_strategy[run.config.labelling.strategy].add(flat.get(key))
+        return any(len(values) > 1 for values in by_strategy.values())
+
+    differing = [k for k in keys if differs(k)]
     for run, flat in zip(runs, flats, strict=True):
         run.setting = ", ".join(f"{k}={flat.get(k, '-')}" for k in differing)
     return differing
