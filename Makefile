@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-full lint bench clean
 
 $(STAMP): pyproject.toml scripts/setup_env.sh
 	bash scripts/setup_env.sh $(VENV)
@@ -13,8 +13,13 @@ $(STAMP): pyproject.toml scripts/setup_env.sh
 demo: $(STAMP)
 	$(VENV)/bin/semial demo
 
+# The fast tier (unit and integration tests, minutes); test-full: the tests marked slow
+# (end-to-end campaigns, sweeps on Ray, notebooks, the wheel), which CI runs as well.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not slow" --durations=15
+
+test-full: $(STAMP)
+	$(PY) -m pytest -q -m slow --durations=15
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

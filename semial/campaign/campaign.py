@@ -211,8 +211,6 @@ def run_campaign(
         if spec is not None:
             check_scene(spec)
     where = resolve_device(device or stored.device)
-    for line in scene_roles(stored):
-        console.log(line)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
         torch_threads(run.config.threads),  # results depend on the thread count
@@ -229,6 +227,8 @@ def _run(
     console: Console,
 ) -> list[dict]:
     config = run.config
+    for line in scene_roles(config):  # once the run folder is open: no error follows it
+        console.log(line)
     with console.status(f"scene {config.scene!r}, test and validation images..."):
         world = World(config)
     classes = world.scene.classes

@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_figures_of_a_cpu_dry_run(tmp_path):
     env = {**os.environ, "PYTHONPATH": "", "OMP_NUM_THREADS": "1"}
     args = ["--device", "cpu", "--size", "32", "--width", "0.5", "--samples", "2"]

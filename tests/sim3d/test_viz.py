@@ -236,6 +236,7 @@ def hue_masks(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return strong & (abs(hue - 60) <= 10), strong & ((hue <= 8) | (hue >= 172))
 
 
+@pytest.mark.slow
 def test_browser_draws_the_scene(chromium, exported):
     rgb = screenshot(chromium, exported["oblique"], exported["folder"] / "oblique.png")
     shutil.copyfile(exported["folder"] / "oblique.png", SCREENSHOT_COPY)

@@ -16,6 +16,8 @@ import torch
 from semial.campaign import RunFolderError, campaign_preset, run_campaign, with_overrides
 from semial.config_io import ConfigError
 
+pytestmark = pytest.mark.slow  # end-to-end campaigns: the full tier
+
 PLANNER = "frontier"
 
 

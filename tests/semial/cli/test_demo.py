@@ -17,6 +17,7 @@ def one_mission(monkeypatch):
     monkeypatch.setitem(campaign_config.PRESETS, "smoke", short)
 
 
+@pytest.mark.slow
 def test_demo_runs_the_campaign_then_only_reports_it(one_mission, tmp_path):
     out = tmp_path / "demo"
     result = semial_cli("demo", "--out", out, "--preset", "smoke")
@@ -52,7 +53,7 @@ def test_demo_refuses_bad_options_and_foreign_folders(tmp_path):
     )
     assert_user_error(
         semial_cli("demo", "--out", out, "--strategy", "lazy"),
-        "labelling.strategy: input should be 'full', 'semi', 'self' or 'clicks'",
+        "labelling.strategy: unknown strategy 'lazy'; choose one of full, semi, self, clicks",
     )
     assert_user_error(semial_cli("demo", "--out", out, "--preset", "huge"), "unknown preset 'huge'")
     assert not out.exists()

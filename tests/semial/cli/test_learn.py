@@ -181,6 +181,7 @@ def test_report_and_viz_name_a_truncated_file_and_write_nothing(run, tmp_path, d
     assert not html.exists() and not out.exists()
 
 
+@pytest.mark.slow
 def test_a_path_that_is_not_utf8_is_echoed_not_a_traceback(run, tmp_path):
     import os
     import subprocess

@@ -394,7 +394,9 @@ def test_channels_last_changes_the_layout_not_the_arithmetic():
         cfg = TrainConfig(epochs=1, steps_per_epoch=2, lr=1e-4, max_lr=1e-3, channels_last=cl)
         result = train(NET.build(seed=0), data, None, cfg, progress=False)
         losses.append(result.history[0].train_loss)
-    assert losses[0] == pytest.approx(losses[1], rel=1e-4)
+    # Two steps of training add up the layouts' rounding differences; on an AVX2 CPU
+    # (no AVX-512) the losses differed by 4e-4 relative, on one with AVX-512 by less than 1e-4.
+    assert losses[0] == pytest.approx(losses[1], rel=1e-3)
 
 
 def test_frozen_blocks_keep_their_pretrained_weights_and_statistics():
