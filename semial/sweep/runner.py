@@ -109,6 +109,32 @@ def trial_status(folder: Path, name: str, total: int) -> TrialStatus:
     )
 
 
+def sweep_status(spec: SweepSpec, out: Path) -> list[TrialStatus]:
+    """Where each trial of ``spec`` stands in the sweep folder ``out``, read only: nothing
+    is started, created or locked (``semial sweep --dry-run``)."""
+    return [trial_status(Path(out) / t.name, t.name, t.config.missions) for t in spec.trials]
+
+
+def status_lines(statuses: list[TrialStatus]) -> list[str]:
+    """One line per trial: name, missions done of total, last mIoU, wall time, and
+    whether it would run, resume, or is finished (or failed, with its error)."""
+    width = max((len(s.name) for s in statuses), default=5)
+    lines = []
+    for s in statuses:
+        if s.finished:
+            state = "finished"
+        elif s.error:
+            state = f"failed: {s.error}"
+        else:
+            state = "would resume" if s.done else "would run"
+        miou = "-" if s.miou is None else f"{s.miou:.3f}"
+        lines.append(
+            f"{s.name:<{width}}  {s.done}/{s.total} missions  mIoU {miou}  "
+            f"{s.wall_time_s / 60:.0f} min  {state}"
+        )
+    return lines
+
+
 def _prepare(config_data: dict) -> str:
     """Build (or find) the scenes and the pre-trained checkpoint a trial needs."""
     import torch
