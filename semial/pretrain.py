@@ -75,6 +75,10 @@ class PretrainConfig:
     """Lowest and highest altitude of the random poses, metres above the datum."""
     epochs: Annotated[int, Field(ge=1)] = 50
     """Training epochs (early stopping may end sooner)."""
+    weights: str | None = None
+    """A checkpoint file to start from instead of pre-training (``semial pretrain --out``,
+    or any semial checkpoint of the model preset's architecture, e.g. trained on real
+    data); None: pre-train on ``scene`` (cached)."""
 
     def __post_init__(self) -> None:
         lo, hi = self.altitude_range_m
@@ -95,7 +99,13 @@ class PretrainConfig:
     ) -> Path:
         """The pre-trained checkpoint of these settings for ``model_preset`` and a mission
         camera of ``image_size`` px and ``fov_deg`` (cached; trained on first use, on
-        ``device`` in ``precision`` (float32 or bfloat16), or written to ``out``)."""
+        ``device`` in ``precision`` (float32 or bfloat16), or written to ``out``).
+
+        With ``weights`` (and no ``out``): that file, once it is read and its network
+        matches the model preset's in everything but the class count (CheckpointError
+        naming every difference otherwise)."""
+        if self.weights is not None and out is None:
+            return self._given_weights(model_preset)
         return pretrained_checkpoint(
             model_preset,
             self,
@@ -107,6 +117,15 @@ class PretrainConfig:
             device=device,
             precision=precision,
         )
+
+    def _given_weights(self, model_preset: str) -> Path:
+        from dataclasses import replace
+
+        path = Path(self.weights).expanduser()
+        own = load_checkpoint(path).model.config
+        expected = replace(MODEL_PRESETS[model_preset].network, num_classes=own.num_classes)
+        load_checkpoint(path, expected)
+        return path
 
 
 def random_poses(

@@ -173,9 +173,11 @@ def scene_roles(config: CampaignConfig) -> list[str]:
         if e.scene is None
         else repr(e.scene)
     )
-    lines = [
-        f"flying {config.scene!r}; test set: {test}; pre-training on {config.pretrain.scene!r}"
-    ]
+    w = config.pretrain.weights
+    start = (
+        f"starting from the weights {w!r}" if w else f"pre-training on {config.pretrain.scene!r}"
+    )
+    lines = [f"flying {config.scene!r}; test set: {test}; {start}"]
     imported = (Path(config.scene) / "scene.toml").is_file()
     if imported and e.scene is not None and not (Path(e.scene) / "scene.toml").is_file():
         lines.append(

@@ -202,14 +202,19 @@ def _check_scenes(where: str, config: CampaignConfig) -> None:
 
 
 def _absolute_paths(config: CampaignConfig) -> CampaignConfig:
-    """Scene folders and recipe files as absolute paths: trials may run in other working
-    folders (Ray workers) or on other machines (with shared storage)."""
+    """Scene folders, recipe files and given weights as absolute paths: trials may run in
+    other working folders (Ray workers) or on other machines (with shared storage)."""
     from dataclasses import replace
 
     def absolute(spec: str) -> str:
         return str(Path(spec).absolute()) if Path(spec).exists() else spec
 
-    pretrain = replace(config.pretrain, scene=absolute(config.pretrain.scene))
+    weights = config.pretrain.weights
+    pretrain = replace(
+        config.pretrain,
+        scene=absolute(config.pretrain.scene),
+        weights=None if weights is None else absolute(weights),
+    )
     return replace(config, scene=absolute(config.scene), pretrain=pretrain)
 
 

@@ -208,3 +208,20 @@ def test_two_processes_asking_for_one_missing_model_build_it_once(tmp_path):
     assert log.read_text() == "build\n"  # one build, the second process took its result
     path = out_first.split()[-1]
     assert out_second.split()[-1] == path and Path(path).is_file()
+
+
+def test_given_weights_are_used_instead_of_pre_training(tmp_path):
+    from semial.campaign import campaign_preset, with_overrides
+    from semial.model import CheckpointError, save_checkpoint
+    from semial.training import MODEL_PRESETS
+
+    model = MODEL_PRESETS["cpu"].network.build(seed=3)
+    mine = save_checkpoint(tmp_path / "mine.pt", model, preset="cpu")
+    config = with_overrides(campaign_preset("smoke"), {"pretrain": {"weights": str(mine)}})
+    assert config.pretrain.checkpoint("cpu", 96, 90.0, progress=False) == mine
+    # another architecture is named, not used
+    with pytest.raises(CheckpointError, match="does not match the run"):
+        config.pretrain.checkpoint("paper", 96, 90.0, progress=False)
+    missing = with_overrides(config, {"pretrain": {"weights": str(tmp_path / "no.pt")}})
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        missing.pretrain.checkpoint("cpu", 96, 90.0, progress=False)
