@@ -26,6 +26,24 @@ def demo(
     )
     resume = (out / "config.toml").is_file()
     if resume:
+        from semial.campaign.run_folder import RunFolder
+        from sim3d.errors import UserError
+
+        stored = RunFolder.stored_config(out)
+        asked = {"preset": preset, "planner": planner, "strategy": strategy}
+        had = {
+            "preset": stored.preset,
+            "planner": stored.planner,
+            "strategy": stored.labelling.strategy,
+        }
+        if asked != had:  # resuming would silently ignore the new options
+            differ = ", ".join(
+                f"--{k} {asked[k]} (the run has {had[k]})" for k in asked if asked[k] != had[k]
+            )
+            raise UserError(
+                f"{out} holds a demo of other settings: {differ}; give another --out, or "
+                "delete the folder to start over"
+            )
         typer.echo(f"{out} exists: resuming it (delete it to start over)")
     result = run_campaign(None if resume else config, out, resume=resume)
     report = write_report([result.run], result.run / "report", force=True)

@@ -62,3 +62,19 @@ def test_demo_refuses_bad_options_and_foreign_folders(tmp_path):
         semial_cli("demo", "--out", tmp_path, "--preset", "smoke"), "not a semial run folder"
     )
     assert [p.name for p in tmp_path.iterdir()] == ["thesis.tex"]
+
+
+def test_demo_refuses_new_options_over_a_run_of_other_settings(tmp_path):
+    from semial.campaign import RunFolder
+
+    out = tmp_path / "demo"
+    config = with_overrides(campaign_preset("smoke"), {"planner": "frontier"})
+    RunFolder.open(out, config, resume=False, force=False).close()
+    before = sorted(p.name for p in out.iterdir())
+    line = assert_user_error(
+        semial_cli("demo", "--out", out, "--preset", "smoke", "--planner", "coverage"),
+        "holds a demo of other settings: --planner coverage (the run has frontier)",
+        "give another --out",
+    )
+    assert "--strategy" not in line
+    assert sorted(p.name for p in out.iterdir()) == before
