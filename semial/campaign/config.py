@@ -17,7 +17,7 @@ pre-training, Ray, or any folder is touched.
 from __future__ import annotations
 
 import os
-from dataclasses import field
+from dataclasses import field, replace
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -354,6 +354,35 @@ def resolve_threads(threads: int) -> int:
     return threads if threads > 0 else len(os.sched_getaffinity(0))
 
 
+_STUDY = CampaignConfig(
+    preset="study",
+    scene="study",
+    missions=6,
+    # A deviation from the reference's plain cross entropy: at this scale (200 px, the
+    # half-width network, <= 400 steps) cars and clutter are barely learned without it
+    # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
+    # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
+    class_weighting="inverse_sqrt",
+    # Re-training to convergence (docs/results/retraining/README.md): a
+    # one-cycle schedule of 400 steps ended 48 of 54 re-trainings at its budget, still
+    # gaining (most for the planner with the most images), and a longer one-cycle with
+    # early stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The
+    # plateau schedule stopped on its own after ~1050 steps with a higher test mIoU;
+    # 2000 steps only cap it.
+    retrain_steps=2000,
+    retrain_schedule="plateau",
+    validate_every=20,
+    patience=5,
+    # bfloat16 where the CPU has it (docs/results/retrain-speed/README.md): at three
+    # training seeds its test mIoU stayed within the float32 re-training's noise
+    # (0.647 +- 0.015 against 0.637 +- 0.023) at 1.37x the speed on one core.
+    precision="auto",
+    mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
+    evaluation=EvaluationConfig(scene="study-test", num_images=100),
+    pretrain=PretrainConfig(num_train=256, num_val=32, epochs=60),
+)
+"""The ``study`` preset; ``places`` is it on another world."""
+
 PRESETS: dict[str, CampaignConfig] = {
     "smoke": CampaignConfig(
         preset="smoke",
@@ -378,52 +407,19 @@ PRESETS: dict[str, CampaignConfig] = {
         patience=3,
         evaluation=EvaluationConfig(scene="default-test", num_images=48),
     ),
-    "study": CampaignConfig(
-        preset="study",
-        scene="study",
-        missions=6,
-        # A deviation from the reference's plain cross entropy: at this scale (200 px, the
-        # half-width network, <= 400 steps) cars and clutter are barely learned without it
-        # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
-        # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
-        class_weighting="inverse_sqrt",
-        # Re-training to convergence (docs/results/retraining/README.md): a
-        # one-cycle schedule of 400 steps ended 48 of 54 re-trainings at its budget, still
-        # gaining (most for the planner with the most images), and a longer one-cycle with
-        # early stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The
-        # plateau schedule stopped on its own after ~1050 steps with a higher test mIoU;
-        # 2000 steps only cap it.
-        retrain_steps=2000,
-        retrain_schedule="plateau",
-        validate_every=20,
-        patience=5,
-        # bfloat16 where the CPU has it (docs/results/retrain-speed/README.md): at three
-        # training seeds its test mIoU stayed within the float32 re-training's noise
-        # (0.647 +- 0.015 against 0.637 +- 0.023) at 1.37x the speed on one core.
-        precision="auto",
-        mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
-        evaluation=EvaluationConfig(scene="study-test", num_images=100),
-        pretrain=PretrainConfig(num_train=256, num_val=32, epochs=60),
-    ),
-    "places": CampaignConfig(
-        # The study's protocol on the places world (issue 29; docs/results/world/): a town
-        # whose appearance and content vary by place, pre-trained on a source town that
-        # lacks its industry, construction, depot and parking content; scored on a test
-        # town tiled by non-overlapping footprints, stopped early on 49 stratified views.
+    "study": _STUDY,
+    # The study's protocol on the places world (issue 29; docs/results/world/): a town whose
+    # appearance and content vary by place, pre-trained on a source town that lacks its
+    # industry, construction, depot and parking content; scored on a test town tiled by
+    # non-overlapping footprints, stopped early on 49 stratified views.
+    "places": replace(
+        _STUDY,
         preset="places",
         scene="places",
-        missions=6,
-        class_weighting="inverse_sqrt",
-        retrain_steps=2000,
-        retrain_schedule="plateau",
-        validate_every=20,
-        patience=5,
-        precision="auto",
         validation_images=49,
         validation_layout="stratified",
-        mission=MissionConfig(budget_s=600.0, stream_interval_s=10.0),
         evaluation=EvaluationConfig(scene="places-test", layout="tiled"),
-        pretrain=PretrainConfig(scene="places-source", num_train=256, num_val=32, epochs=60),
+        pretrain=replace(_STUDY.pretrain, scene="places-source"),
     ),
     "paper": CampaignConfig(
         preset="paper",
