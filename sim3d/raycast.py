@@ -20,11 +20,11 @@ Routing. Blocks are the cells of a rectilinear xy grid (boundaries ``xb`` (nbx +
 triangle of a block lies within ``pad_m`` of its cell and z range (float32 vertices on
 float64 boundaries do). A ray meets a block when it passes through the block's padded box
 inside the grid's box; it enters that box at some distance, below which no triangle of the
-block can be hit (:func:`sim3d.routing.route`: short segments, most rays of a downward
+block can be hit (:func:`sim3d.raycast_kernels.route`: short segments, most rays of a downward
 view, take the at most 2 x 2 cells of their xy extent, longer ones walk the cells). Rays
 of pinhole frames (``cast(rays, frame=(h, w))``) are first routed by 8 x 8 pixel blocks:
 a block whose four corner rays' segments lie inside one cell has every ray's segment
-there (:func:`sim3d.routing.frame_cells`), so its rays skip the per-ray test (36-100 % of
+there (:func:`sim3d.raycast_kernels.frame_cells`), so its rays skip the per-ray test (36-100 % of
 a 400 x 400 nadir frame's rays on the 300 m town's 77 m units; ~3 ms of a ~25 ms cast).
 
 Casting, nearest first. Each ray is first cast against the scene it enters first; a ray
@@ -53,7 +53,7 @@ from collections.abc import Callable
 import numpy as np
 import open3d as o3d
 
-from sim3d import routing
+from sim3d import raycast_kernels as kernels
 
 __all__ = ["FRAME_STEP", "BlockCaster", "quad_triangles"]
 
@@ -249,7 +249,7 @@ class BlockCaster:
         distances (pairs,) float64): ray i meets blocks (``units``: units) ids[ray_start[i]:
         ray_start[i + 1]]; ``zlo``, ``zhi`` replace the z ranges (e.g. to leave some out).
         ``frame`` (h, w): the rays are pinhole frames of h x w pixels, row-major; blocks of
-        pixels inside one cell are then routed at once (:func:`sim3d.routing.frame_cells`;
+        pixels inside one cell are then routed at once (:func:`sim3d.raycast_kernels.frame_cells`;
         a ray's only pair may get entry distance 0)."""
         rays = np.ascontiguousarray(rays, np.float32).reshape(-1, 6)
         xb, yb = (self.ux, self.uy) if units else (self.xb, self.yb)
@@ -259,12 +259,12 @@ class BlockCaster:
             inside = np.full(len(rays), -1, np.int64)
         else:
             h, w = frame
-            inside = routing.frame_cells(rays, h, w, FRAME_STEP, xb, yb, zlo, zhi, self.pad_m)
+            inside = kernels.frame_cells(rays, h, w, FRAME_STEP, xb, yb, zlo, zhi, self.pad_m)
         cap = 2 * len(rays) + 64
         while True:
             ids, entry = np.empty(cap, np.int64), np.empty(cap)
             ray_start = np.empty(len(rays) + 1, np.int64)
-            m = routing.route(rays, xb, yb, zlo, zhi, self.pad_m, inside, ids, entry, ray_start)
+            m = kernels.route(rays, xb, yb, zlo, zhi, self.pad_m, inside, ids, entry, ray_start)
             if m >= 0:
                 return ray_start, ids[:m], entry[:m]
             cap *= 4  # long oblique rays cross many blocks
@@ -283,7 +283,7 @@ class BlockCaster:
             self._merge(int(units[np.argmin(self._changed[units])]))
         ray_start, units, entry = self.route(rays, units=True, frame=frame)
         # Rays meeting split units: which of their blocks, and the holders of those.
-        sub = np.flatnonzero(routing.meets(ray_start, units, self._split))
+        sub = np.flatnonzero(kernels.meets(ray_start, units, self._split))
         sub_of_ray = np.full(n, -1, np.int64)
         sub_of_ray[sub] = np.arange(len(sub))
         in_split = self._split[self.block_unit]
@@ -291,7 +291,7 @@ class BlockCaster:
         merged[[h - self.nb for h in self._scenes if h >= self.nb]] = True
         old = self.stale & merged[self.block_unit]
         b_start, b_ids, b_entry = self.route(
-            routing.gather(rays, sub),
+            kernels.gather(rays, sub),
             zlo=np.where(
                 in_split, np.where(old, np.minimum(self.zlo, self._was_lo), self.zlo), np.inf
             ),
@@ -299,7 +299,7 @@ class BlockCaster:
                 in_split, np.where(old, np.maximum(self.zhi, self._was_hi), self.zhi), -np.inf
             ),
         )
-        ray_start, holder, entry, pair_ray, first, second = routing.holders(
+        ray_start, holder, entry, pair_ray, first, second = kernels.holders(
             ray_start,
             units,
             entry,
@@ -315,7 +315,7 @@ class BlockCaster:
         )
         self._casts += 1
         self._cast_pairs(rays, t, first[first >= 0], holder, pair_ray)
-        rest = routing.rest(first, second, t, ray_start, entry)
+        rest = kernels.rest(first, second, t, ray_start, entry)
         self._cast_pairs(rays, t, rest, holder, pair_ray)
         self._trim()
         return t
@@ -323,10 +323,10 @@ class BlockCaster:
     def _cast_pairs(self, rays, t, pairs, holder, pair_ray) -> None:
         """Cast the rays of ``pairs`` (k,) against their holders' scenes, keeping the nearer
         hits in ``t``."""
-        starts, order = routing.group(holder[pairs], self.nb + self.num_units)
+        starts, order = kernels.group(holder[pairs], self.nb + self.num_units)
         sel = pair_ray[pairs][order]
         whole = len(sel) == len(rays) and np.count_nonzero(np.diff(starts)) == 1
-        sub = rays if whole else routing.gather(rays, sel)  # one scene, every ray: no gather
+        sub = rays if whole else kernels.gather(rays, sel)  # one scene, every ray: no gather
         hit = np.empty(len(sel), np.float32)
         for h in np.flatnonzero(np.diff(starts)).tolist():
             scene = self._scenes.get(h)
@@ -340,7 +340,7 @@ class BlockCaster:
         if whole:
             np.minimum(t, hit, out=t)
         else:
-            routing.scatter_min(t, sel, hit)
+            kernels.scatter_min(t, sel, hit)
 
     def _make_room(self) -> None:
         """Before a build: with ``max_scenes`` held, drop the least recently used scene

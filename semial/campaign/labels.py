@@ -30,7 +30,7 @@ import numpy as np
 from semial.campaign.config import LabellingConfig
 from semial.campaign.frames import FrameStore
 from semial.campaign.strategies import Strategy, strategy_for
-from semial.labelling import LabelSelection, pseudo_labels, scaled_alpha
+from semial.label_selection import LabelSelection, pseudo_labels, scaled_alpha
 from semial.mapping import VoxelMap
 from semial.metrics import IGNORE_INDEX
 from semial.training import LabelledSet, Sample, merge_labels

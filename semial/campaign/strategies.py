@@ -28,7 +28,7 @@ import numpy as np
 
 from semial.campaign.clicks import Answers, answer_segments, click_labels
 from semial.campaign.frames import FrameStore, StoredFrame
-from semial.labelling import LabelSelection, human_labels, scaled_alpha
+from semial.label_selection import LabelSelection, human_labels, scaled_alpha
 from semial.mapping import MapRender, VoxelMap
 from semial.metrics import IGNORE_INDEX
 from semial.training import SOURCE_HUMAN, LabelledSet

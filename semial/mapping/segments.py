@@ -22,7 +22,7 @@ holds more than ``max_voxels`` voxels. Same map, same segments.
 Scores (:func:`segment_scores`), for choosing which segments to show: ``uncertainty`` (the
 mean model uncertainty of its voxels), ``impurity`` (the mean region impurity of its border
 voxels: the entropy of the most-likely-class histogram of each voxel and its observed
-neighbours, the 3D counterpart of :func:`semial.labelling.region_impurity`), ``size`` (its
+neighbours, the 3D counterpart of :func:`semial.label_selection.region_impurity`), ``size`` (its
 voxels) and ``random`` (the baselines).
 """
 

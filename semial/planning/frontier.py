@@ -33,7 +33,7 @@ import numpy as np
 
 from semial.planning.base import PlanningContext, check_altitudes, check_positive
 from semial.planning.information import InformationConfig
-from semial.planning.informative import InformativePlanner, lift_at_heights
+from semial.planning.map_based import InformativePlanner, lift_at_heights
 from semial.planning.paths import PathPlanningError
 
 __all__ = [

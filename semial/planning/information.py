@@ -1,5 +1,5 @@
 """The information criterion of candidate poses, and the bookkeeping of views along paths
-and missions (what the informative planners in :mod:`semial.planning.informative` read).
+and missions (what the informative planners in :mod:`semial.planning.map_based` read).
 
 Criterion. A candidate pose ``p`` is scored over R rays of a reduced camera
 (``InformationConfig.rays`` per image side, all candidates in one ``map.visible`` call).

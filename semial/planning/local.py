@@ -31,7 +31,7 @@ import numpy as np
 
 from semial.planning.base import PlanningContext, check_at_least
 from semial.planning.information import InformationConfig
-from semial.planning.informative import InformativePlanner, lift_to_floor
+from semial.planning.map_based import InformativePlanner, lift_to_floor
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import Intrinsics, footprint_size
 

@@ -44,7 +44,7 @@ from semial.planning.base import (
     check_positive,
 )
 from semial.planning.information import InformationConfig
-from semial.planning.informative import (
+from semial.planning.map_based import (
     MIN_MOVE_M,
     InformativePlanner,
     altitude_levels,

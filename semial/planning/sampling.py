@@ -43,7 +43,7 @@ import numpy as np
 
 from semial.planning.base import PlanningContext, check_altitudes, check_positive
 from semial.planning.information import InformationConfig
-from semial.planning.informative import MIN_MOVE_M, InformativePlanner, altitude_levels
+from semial.planning.map_based import MIN_MOVE_M, InformativePlanner, altitude_levels
 from semial.planning.paths import PathPlanningError
 
 __all__ = ["SamplingConfig", "SamplingPlanner", "SearchTree", "motions"]

@@ -105,7 +105,7 @@ def test_frames_route_by_pixel_blocks_with_the_same_hits(unit):
     """Pinhole frames (nadir, oblique, at the horizon, from low and from outside the grid,
     non-square) cast with ``frame`` give the hits of one scene, and with large enough
     units some rays of a high nadir frame are routed by their pixel block."""
-    from sim3d import routing
+    from sim3d import raycast_kernels
     from sim3d.camera import Intrinsics, camera_pose
     from sim3d.render import pinhole_rays
 
@@ -128,7 +128,7 @@ def test_frames_route_by_pixel_blocks_with_the_same_hits(unit):
     # The terrain's 0-6 m relief against 4 or 8 m units: from 30 m, 8 x 8 pixel blocks
     # fit one unit only near nadir, and with 8 m units only.
     rays = pinhole_rays(poses[0][None], cam).reshape(-1, 6)
-    inside = routing.frame_cells(
+    inside = raycast_kernels.frame_cells(
         rays, 120, 160, 8, caster.ux, caster.uy, caster.uzlo, caster.uzhi, caster.pad_m
     )
     assert 0.05 < (inside >= 0).mean() < 0.5 if unit == 2 else not (inside >= 0).any()

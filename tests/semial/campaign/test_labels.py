@@ -8,7 +8,7 @@ import pytest
 from semial.campaign.config import LabellingConfig
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import add_training_counts, label_by_human, training_set
-from semial.labelling import region_impurity, scaled_alpha
+from semial.label_selection import region_impurity, scaled_alpha
 from semial.mapping import VoxelMapConfig, backproject
 from semial.metrics import IGNORE_INDEX
 from semial.training import SOURCE_HUMAN, SOURCE_PSEUDO

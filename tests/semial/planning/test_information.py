@@ -9,7 +9,7 @@ from semial.planning.information import (
     nadir_poses,
     sequence_information,
 )
-from semial.planning.informative import check_request, lift_to_floor
+from semial.planning.map_based import check_request, lift_to_floor
 from semial.planning.paths import PathPlanningError
 from sim3d.camera import camera_pose
 from tests.semial.planning.map_fixtures import empty_map

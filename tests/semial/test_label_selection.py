@@ -3,7 +3,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from semial.labelling import (
+from semial.label_selection import (
     IGNORE_INDEX,
     LabelSelection,
     human_labels,
