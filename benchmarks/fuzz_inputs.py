@@ -908,8 +908,8 @@ def digests(paths: list[Path]) -> dict[str, str | None]:
 # --- product steps shared by targets ----------------------------------------------------------
 def after_config(cfg: Any) -> None:
     """What ``run_campaign`` and ``RunFolder.open`` check and do with a config before any
-    work: the scenes exist, the device, threads and precision resolve, and config.toml
-    reads back as the same config."""
+    work: the scenes exist, the (``auto``) device, threads and precision resolve, and
+    config.toml reads back as the same config."""
     from semial.campaign import CampaignConfig
     from semial.campaign.config import resolve_threads
     from semial.model.device import resolve_device, resolve_precision
@@ -918,7 +918,7 @@ def after_config(cfg: Any) -> None:
     for spec in (cfg.scene, cfg.pretrain.scene, cfg.evaluation.scene):
         if spec is not None:
             check_scene(spec)
-    device = resolve_device(cfg.device)
+    device = resolve_device("auto")
     cfg = dataclasses.replace(
         cfg,
         threads=resolve_threads(cfg.threads),
@@ -1221,7 +1221,7 @@ def target_sweep(env: Env) -> tuple[dict, Callable[..., None]]:
                     return
                 spec = load_toml(path)  # as ``semial sweep`` reads it
                 if device is not None:
-                    spec.setdefault("set", {})["device"] = device
+                    spec["device"] = device
                 parse_spec(spec, f"sweep spec {path}")
 
         record("sweep-toml", in_process(run), desc, (path,) if mode != "data" else ())
@@ -1786,6 +1786,7 @@ def _figure(
 STUBS: tuple[tuple[str, str, Callable[..., Any] | None], ...] = (
     ("semial.campaign.campaign", "_run", None),
     ("semial.sweep.runner", "_run_trials", None),
+    ("semial.campaign.world", "held_out_images", None),
     ("semial.pretrain:PretrainConfig", "checkpoint", None),
     ("sim3d.town:TownConfig", "build", _town),
     ("sim3d.render:Renderer", "render", None),
@@ -1796,12 +1797,12 @@ STUBS: tuple[tuple[str, str, Callable[..., Any] | None], ...] = (
     ("semial.campaign.report", "_curves", _figure),
     ("semial.campaign.report", "_paths_figure", lambda original, run, path: None),
 )
-"""Where real work starts (a mission, pre-training, a Ray trial, a build, a render, a live
-viewer): while the CLI target runs, each is replaced by a stub that raises Accepted, or
-that stands in for it (the given function, called with the original first): small towns
-are built for real (``viz`` and ``scene build town`` go on past them), a report's figures
-are not drawn. Imports are stubbed: decoding LAZ here would start a thread pool that the
-forked children of the importer targets lack."""
+"""Where real work starts (a mission, pre-training, a Ray trial, a sequence's test sets, a
+build, a render, a live viewer): while the CLI target runs, each is replaced by a stub that
+raises Accepted, or that stands in for it (the given function, called with the original
+first): small towns are built for real (``viz`` and ``scene build town`` go on past them), a
+report's figures are not drawn. Imports are stubbed: decoding LAZ here would start a thread
+pool that the forked children of the importer targets lack."""
 
 
 @contextlib.contextmanager
@@ -1882,8 +1883,8 @@ def param_type(p: Any) -> Any:
 def target_cli(env: Env) -> tuple[dict, Callable[..., None]]:
     from click.testing import CliRunner
 
-    from semial.campaign.config import STRATEGIES
     from semial.campaign.protocol import CAMPAIGN_PLANNERS
+    from semial.campaign.strategies import strategy_names
 
     commands = cli_commands()
     sandbox = env.root / "cli"
@@ -1926,7 +1927,7 @@ def target_cli(env: Env) -> tuple[dict, Callable[..., None]]:
         "ndsm_scale": (0.05, 0.2), "dsm_nodata": (-9999.0, -9999.0),
     }  # fmt: skip
     sane_words = {
-        "planner": sorted(CAMPAIGN_PLANNERS), "strategy": list(STRATEGIES), "device": ["cpu"],
+        "planner": sorted(CAMPAIGN_PLANNERS), "strategy": list(strategy_names()), "device": ["cpu"],
         "mode": ["class", "uncertainty", "counts"], "style": ["source", "target", "winter"],
         "heights": ["auto", "dsm", "ndsm"], "name": ["x", "my scene"],
         "labels_dir": ["5_Labels_all"], "address": ["auto", "127.0.0.1:6379"],

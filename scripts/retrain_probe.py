@@ -5,7 +5,7 @@ The training set is rebuilt from the run folder (its frames and its human labels
 the mission), the model starts from the run's pre-trained checkpoint, and training uses
 the campaign's own re-training config (seed, validation set, early stopping, one-cycle
 schedule planned for the budget), so the run's own budget reproduces its mIoU; ``--set``
-changes re-training keys of the run's config (e.g. ``retrain_schedule=plateau``). One torch
+changes re-training keys of the run's config (e.g. ``retraining.schedule=plateau``). One torch
 thread; one JSON line per budget and training seed on stdout and appended to ``--out``.
 
 Two questions besides the budget: ``--train-seed`` re-trains the same data with other
@@ -15,7 +15,7 @@ same world (seed, scene, mission settings) to the training set: where a model of
 scale saturates on the scene (the headroom a planner can gain in).
 
 Cheaper re-training is probed with the same data: ``--set precision=bfloat16``,
-``--set retrain_frozen_blocks=7``, ``--warm-start`` (start from the run's model after the
+``--set retraining.frozen_blocks=7``, ``--warm-start`` (start from the run's model after the
 mission before, as ``retrain = "finetune"`` does, instead of the pre-trained one) and
 ``--batch-size`` (a larger batch, the peak rate scaled by the square root of its factor).
 Every variant starts from the run's own pre-trained checkpoint (its stored config's), so
@@ -133,7 +133,7 @@ def main() -> None:
         base = run.path("checkpoints", args.mission - 1, ".pt")
     k = world.scene.classes.num_classes
     for steps, train_seed in itertools.product(args.steps, seeds):
-        cfg = replace(config, retrain_steps=steps)
+        cfg = replace(config, retraining=replace(config.retraining, steps=steps))
         model = load_checkpoint(base, num_classes=k, device="cpu").model
         train_config = retrain_config(cfg, train_seed)
         if args.batch_size:
@@ -156,9 +156,9 @@ def main() -> None:
             pooled=[p.name for p in args.pool],
             budget=steps,
             train_seed=train_seed,
-            schedule=cfg.retrain_schedule,
+            schedule=cfg.retraining.schedule,
             precision=cfg.precision,
-            frozen_blocks=cfg.retrain_frozen_blocks,
+            frozen_blocks=cfg.retraining.frozen_blocks,
             warm_start=args.warm_start,
             batch_size=train_config.batch_size,
             steps=result.steps,

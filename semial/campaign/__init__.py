@@ -3,7 +3,6 @@
 from semial.campaign.campaign import CampaignResult, run_campaign
 from semial.campaign.config import (
     PRESETS,
-    STRATEGIES,
     CampaignConfig,
     EvaluationConfig,
     LabellingConfig,
@@ -17,7 +16,6 @@ from semial.campaign.run_folder import METRICS_COLUMNS, RunFolder, RunFolderErro
 __all__ = [
     "METRICS_COLUMNS",
     "PRESETS",
-    "STRATEGIES",
     "CampaignConfig",
     "CampaignResult",
     "EvaluationConfig",

@@ -46,6 +46,7 @@ from sim3d.recipes import check_scene
 __all__ = [
     "CampaignResult",
     "environment",
+    "evaluate_images",
     "evaluate_model",
     "retrain_config",
     "run_campaign",
@@ -73,8 +74,16 @@ def _predictor(config: CampaignConfig, model: ERFNet):
 def evaluate_model(config: CampaignConfig, world: World, model: ERFNet) -> dict:
     """The model's scores on the world's test images (MC inference as the campaign's, with
     the fixed test seed): mIoU, accuracy, ECE and per-class IoU (NaN: a class absent)."""
-    probs = _predictor(config, model)(world.test_rgb, seed=TEST_SEED).probs
-    s = score(world.test_labels, probs)
+    return evaluate_images(config, world.test_rgb, world.test_labels, model)
+
+
+def evaluate_images(
+    config: CampaignConfig, rgb: np.ndarray, labels: np.ndarray, model: ERFNet
+) -> dict:
+    """:func:`evaluate_model` on any labelled images: RGB (N, H, W, 3) uint8 at the mission
+    camera's size, labels (N, H, W)."""
+    probs = _predictor(config, model)(rgb, seed=TEST_SEED).probs
+    s = score(labels, probs)
     return {"miou": s.miou, "accuracy": s.accuracy, "ece": s.ece, "iou": list(s.iou)}
 
 
@@ -98,21 +107,21 @@ def mission_seed(config: CampaignConfig, mission: int) -> int:
 
 
 def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
-    """Re-training to convergence: at most ``retrain_steps`` steps, validated every
-    ``validate_every`` steps, stopped after ``patience`` validations without improvement
-    (``plateau``: after the last of its learning-rate drops); the same for every strategy,
-    in the run's precision, with its frozen blocks."""
-    preset = MODEL_PRESETS[config.model]
+    """The model preset's training with the campaign's ``retraining`` section: at most
+    ``steps`` steps, validated every ``validate_every`` steps, stopped after ``patience``
+    validations without improvement (``plateau``: after the last of its learning-rate
+    drops); the same for every strategy, in the run's precision."""
+    r = config.retraining
     return replace(
-        preset.training,
-        epochs=config.retrain_budget // config.validate_every,
-        steps_per_epoch=config.validate_every,
-        patience=config.patience,
-        schedule=config.retrain_schedule,
-        class_weighting=config.class_weighting,
+        MODEL_PRESETS[config.model].training,
+        epochs=r.budget // r.validate_every,
+        steps_per_epoch=r.validate_every,
+        patience=r.patience,
+        schedule=r.schedule,
+        class_weighting=r.class_weighting,
+        frozen_blocks=r.frozen_blocks,
         image_size=None,
         autocast=autocast_of(config.precision),
-        frozen_blocks=config.retrain_frozen_blocks,
         seed=seed,
     )
 
@@ -196,14 +205,15 @@ def run_campaign(
     progress: bool = True,
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None = None,
     console: Console | None = None,
-    device: str | None = None,
+    device: str = "auto",
     wait: bool = False,
 ) -> CampaignResult:
     """Run (or resume) a campaign into the run folder ``out``; returns its metrics rows.
 
     Bad input is refused before anything is written: the config is validated when built,
-    the scene specs and the device (``device`` overrides the config's for this session, e.g.
-    to resume on another machine; every session's device is recorded) are checked here,
+    the scene specs and the device (``auto``: CUDA when available, else the CPU; ``cpu``,
+    ``cuda`` or ``cuda:N``; this session's choice, so a resume may move to another machine,
+    and every session's device is recorded in state.json) are checked here,
     and the run folder refuses a folder it must not change, or one that another process is
     running (``wait``: wait for that process instead). Torch runs on the config's thread
     count (restored afterwards)."""
@@ -212,7 +222,7 @@ def run_campaign(
     for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
         if spec is not None:
             check_scene(spec)
-    where = resolve_device(device or stored.device)
+    where = resolve_device(device)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
         torch_threads(run.config.threads),  # results depend on the thread count
@@ -334,7 +344,7 @@ def _run(
         if answers is not None:  # every answered voxel counts once more
             vmap.add_train_counts(answers.voxel_ids, 1.0)
         console.log(f"mission {m}: training on {len(train_data)} images")
-        if config.retrain == "pretrained":
+        if config.retraining.start == "pretrained":
             model = load_checkpoint(base, num_classes=k, device=device).model
         t_train = time.perf_counter()
         result = train(

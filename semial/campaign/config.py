@@ -26,13 +26,11 @@ from pydantic.dataclasses import dataclass
 
 from semial.config_io import STRICT, ConfigError, from_plain, to_plain
 from semial.mapping import SEGMENT_SCORES, SegmentConfig, VoxelMapConfig
-from semial.model.device import DEVICE_CHOICES, is_device_spec
 from semial.planning.paths import PathPlannerConfig
 from semial.pretrain import PretrainConfig
 from sim3d.flight import FlightConfig
 
 __all__ = [
-    "STRATEGIES",
     "CampaignConfig",
     "ClickConfig",
     "EvaluationConfig",
@@ -42,16 +40,12 @@ __all__ = [
     "PRESETS",
     "PRESET_DESCRIPTIONS",
     "PretrainConfig",
+    "RetrainingConfig",
     "campaign_preset",
     "merge_overrides",
     "resolve_threads",
     "with_overrides",
 ]
-
-STRATEGIES = ("full", "semi", "self", "clicks")
-"""The built-in labelling strategies (classes in :mod:`semial.campaign.strategies`, where
-more can be registered): dense human labels; sparse human + sparse pseudo; pseudo only;
-one-click labels of map segments + sparse pseudo."""
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 Positive = Annotated[float, Field(gt=0.0)]
@@ -213,6 +207,49 @@ class EvaluationConfig:
 
 
 @dataclass(frozen=True, config=STRICT)
+class RetrainingConfig:
+    """How the network is re-trained after each mission, the same for every strategy. The
+    fields reach ``semial.training.TrainConfig`` under the same names, except ``steps`` and
+    ``validate_every``, which become its ``epochs`` x ``steps_per_epoch``
+    (``semial.campaign.campaign.retrain_config``); the model preset gives the rest."""
+
+    start: Literal["pretrained", "finetune"] = "pretrained"
+    """``pretrained``: re-train from the pre-trained checkpoint after each mission (the
+    reference); ``finetune``: continue from the current model."""
+    steps: Annotated[int, Field(ge=1)] = 600
+    """Most optimizer steps of each re-training (the one-cycle schedule is planned for
+    them); early stopping usually ends sooner."""
+    schedule: Literal["one_cycle", "plateau"] = "one_cycle"
+    """Learning-rate schedule: ``one_cycle`` planned for ``steps``, or ``plateau``: the
+    rate lowered tenfold whenever ``patience`` validations bring no better validation mIoU,
+    stopped at the third plateau, so re-training runs to convergence and ``steps`` only
+    caps it."""
+    validate_every: Annotated[int, Field(ge=1)] = 25
+    """Optimizer steps between two validations (the early-stopping check)."""
+    patience: Annotated[int, Field(ge=1)] = 6
+    """Stop after this many validations without a better validation mIoU (the best weights
+    are kept): re-training runs to convergence, not to a step count."""
+    class_weighting: Literal["none", "inverse_sqrt"] = "none"
+    """Per-class pixel weights of the loss: ``none`` (the reference) or ``inverse_sqrt``
+    (rare classes weigh more; see ``TrainConfig.class_weighting``)."""
+    frozen_blocks: Annotated[int, Field(ge=0, le=16)] = 0
+    """Keep the first this many of the encoder's 16 blocks at their pre-trained weights;
+    0: everything is re-trained (the reference)."""
+
+    def __post_init__(self) -> None:
+        if self.validate_every > self.steps:
+            raise ValueError(
+                f"validate_every: {self.validate_every} steps exceed steps {self.steps}"
+            )
+
+    @property
+    def budget(self) -> int:
+        """The steps a re-training may take: ``steps`` rounded down to whole validation
+        intervals (at least one)."""
+        return max(1, self.steps // self.validate_every) * self.validate_every
+
+
+@dataclass(frozen=True, config=STRICT)
 class CampaignConfig:
     """Everything that decides a campaign's results."""
 
@@ -233,22 +270,6 @@ class CampaignConfig:
     torch must fit in 64 bits)."""
     model: str = "cpu"
     """Model preset (``semial.training.MODEL_PRESETS``): network, MC dropout, training."""
-    retrain_steps: Annotated[int, Field(ge=1)] = 600
-    """Most optimizer steps of each re-training, the same for every strategy (the one-cycle
-    schedule is planned for them); early stopping usually ends sooner."""
-    retrain_schedule: Literal["one_cycle", "plateau"] = "one_cycle"
-    """Learning-rate schedule of re-training (``TrainConfig.schedule``): ``one_cycle``
-    planned for ``retrain_steps``, or ``plateau``: the rate lowered tenfold whenever
-    ``patience`` validations bring no better validation mIoU, stopped at the third
-    plateau, so re-training runs to convergence and ``retrain_steps`` only caps it."""
-    validate_every: Annotated[int, Field(ge=1)] = 25
-    """Optimizer steps between two validations (the early-stopping check)."""
-    patience: Annotated[int, Field(ge=1)] = 6
-    """Stop re-training after this many validations without a better validation mIoU (the
-    best weights are kept): re-training runs to convergence, not to a step count."""
-    class_weighting: Literal["none", "inverse_sqrt"] = "none"
-    """Per-class pixel weights of the re-training loss: ``none`` (the reference) or
-    ``inverse_sqrt`` (rare classes weigh more; see ``TrainConfig.class_weighting``)."""
     validation_images: Annotated[int, Field(ge=1)] = 16
     """Validation set of early stopping: this many densely human-labelled images at random
     nadir poses over the flown area, fixed per seed and the same for every planner and
@@ -258,25 +279,16 @@ class CampaignConfig:
     """Where the validation views lie: ``random`` poses, or ``stratified``: one view at a
     random position in each cell of a near-square grid over the flown area, so that the
     set spreads over the whole area (every district of a town) instead of clumping."""
-    retrain: Literal["pretrained", "finetune"] = "pretrained"
-    """``pretrained``: re-train from the pre-trained checkpoint after each mission (the
-    reference); ``finetune``: continue from the current model."""
     threads: Annotated[int, Field(ge=0, le=1024)] = 0
     """Torch threads of the run (float sums, hence results, depend on it); 0: the cores
     this process may use, resolved when the run folder is created and saved there."""
-    device: str = "auto"
-    """Where the network runs: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda``
-    or ``cuda:N``."""
     precision: Literal["auto", "float32", "bfloat16"] = "float32"
     """Arithmetic of the network in pre-training, re-training and MC inference: ``float32``,
     ``bfloat16`` (convolutions under autocast; losses, softmax and MC sums in float32), or
     ``auto``: bfloat16 where the device computes it natively (a CPU with AVX-512 BF16 or
     AMX, a GPU that supports it), else float32; resolved when the run folder is created and
     saved there, so a resume keeps it (``semial.model.device.resolve_precision``)."""
-    retrain_frozen_blocks: Annotated[int, Field(ge=0, le=16)] = 0
-    """Re-train with the first this many of the encoder's 16 blocks kept at their
-    pre-trained weights (``TrainConfig.frozen_blocks``); 0: everything is re-trained (the
-    reference)."""
+    retraining: RetrainingConfig = field(default_factory=RetrainingConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     labelling: LabellingConfig = field(default_factory=LabellingConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
@@ -293,8 +305,6 @@ class CampaignConfig:
         from semial.planning import planner_config
         from semial.training.presets import MODEL_PRESETS
 
-        if not is_device_spec(self.device):
-            raise ConfigError(f"device: choose {DEVICE_CHOICES}, got {self.device!r}")
         if self.planner not in CAMPAIGN_PLANNERS:
             raise ConfigError(
                 f"planner: unknown planner {self.planner!r}; known planners: "
@@ -315,11 +325,6 @@ class CampaignConfig:
                     f"{key}: {value} m lies outside the flight limits {lo} .. {hi} m "
                     "(flight.min_altitude_m, flight.max_altitude_m)"
                 )
-        if self.validate_every > self.retrain_steps:
-            raise ConfigError(
-                f"validate_every: {self.validate_every} steps exceed retrain_steps "
-                f"{self.retrain_steps}"
-            )
         planner_config(CAMPAIGN_PLANNERS[self.planner], **self.planner_options)
         # The protocol's hook, tried now: a planner without it fails here, not mid-campaign.
         from semial.campaign.protocol import mission_planner
@@ -334,18 +339,58 @@ class CampaignConfig:
             self.mission.altitude_choice,
         )
 
-    @property
-    def retrain_budget(self) -> int:
-        """The steps a re-training may take: ``retrain_steps`` rounded down to whole
-        validation intervals (at least one)."""
-        return max(1, self.retrain_steps // self.validate_every) * self.validate_every
-
     def to_dict(self) -> dict:
         return to_plain(self)
 
     @classmethod
     def from_dict(cls, data: dict) -> CampaignConfig:
-        return from_plain(cls, data)
+        """The config of plain data (a ``config.toml``); the top-level re-training keys of
+        configs written before the ``retraining`` section are read into it."""
+        return from_plain(cls, upgrade_legacy_keys(data, stored=True))
+
+
+LEGACY_RETRAINING_KEYS = {
+    "retrain": "start",
+    "retrain_steps": "steps",
+    "retrain_schedule": "schedule",
+    "validate_every": "validate_every",
+    "patience": "patience",
+    "class_weighting": "class_weighting",
+    "retrain_frozen_blocks": "frozen_blocks",
+}
+"""Top-level keys of configs before the ``retraining`` section (run folders, sweep files and
+``--set`` of earlier versions) and their names in it."""
+
+
+def upgrade_legacy_keys(data: dict, stored: bool = False) -> dict:
+    """``data`` (plain config data or overrides) with the old top-level re-training keys
+    moved into the ``retraining`` table, so old run folders resume and old sweep files run
+    as before. A key given both ways is refused.
+
+    ``device`` was a config key too; where a run goes is now the session's choice
+    (``run_campaign(device=...)``, ``--device``), recorded per session in state.json. A
+    stored config's (``stored``) is dropped; an override naming it is refused."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    if "device" in out:
+        if not stored:
+            raise ConfigError(
+                "device: where a run goes is not a config key but the session's choice: "
+                "pass --device (semial campaign, semial sweep; a sweep file's top-level "
+                "device = ...) or run_campaign(device=...)"
+            )
+        del out["device"]
+    if not LEGACY_RETRAINING_KEYS.keys() & out.keys():
+        return out
+    retraining = dict(out.get("retraining") or {})
+    for old, new in LEGACY_RETRAINING_KEYS.items():
+        if old in out:
+            if new in retraining:
+                raise ConfigError(f"{old}: given also as retraining.{new}; keep one")
+            retraining[new] = out.pop(old)
+    out["retraining"] = retraining
+    return out
 
 
 def resolve_threads(threads: int) -> int:
@@ -358,21 +403,23 @@ _STUDY = CampaignConfig(
     preset="study",
     scene="study",
     missions=6,
-    # A deviation from the reference's plain cross entropy: at this scale (200 px, the
-    # half-width network, <= 400 steps) cars and clutter are barely learned without it
-    # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
-    # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
-    class_weighting="inverse_sqrt",
-    # Re-training to convergence (docs/results/retraining/README.md): a
-    # one-cycle schedule of 400 steps ended 48 of 54 re-trainings at its budget, still
-    # gaining (most for the planner with the most images), and a longer one-cycle with
-    # early stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The
-    # plateau schedule stopped on its own after ~1050 steps with a higher test mIoU;
-    # 2000 steps only cap it.
-    retrain_steps=2000,
-    retrain_schedule="plateau",
-    validate_every=20,
-    patience=5,
+    retraining=RetrainingConfig(
+        # Re-training to convergence (docs/results/retraining/README.md): a one-cycle
+        # schedule of 400 steps ended 48 of 54 re-trainings at its budget, still gaining
+        # (most for the planner with the most images), and a longer one-cycle with early
+        # stopping stopped at its peak rate (frontier seed 1: 0.634 -> 0.551). The plateau
+        # schedule stopped on its own after ~1050 steps with a higher test mIoU; 2000 steps
+        # only cap it.
+        steps=2000,
+        schedule="plateau",
+        validate_every=20,
+        patience=5,
+        # A deviation from the reference's plain cross entropy: at this scale (200 px, the
+        # half-width network, <= 400 steps) cars and clutter are barely learned without it
+        # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
+        # 0.54 and leaves the comparison no headroom; with it 0.36 and 0.15 (mIoU 0.59).
+        class_weighting="inverse_sqrt",
+    ),
     # bfloat16 where the CPU has it (docs/results/retrain-speed/README.md): at three
     # training seeds its test mIoU stayed within the float32 re-training's noise
     # (0.647 +- 0.015 against 0.637 +- 0.023) at 1.37x the speed on one core.
@@ -388,9 +435,7 @@ PRESETS: dict[str, CampaignConfig] = {
         preset="smoke",
         scene="smoke",
         missions=2,
-        retrain_steps=40,
-        validate_every=10,
-        patience=2,
+        retraining=RetrainingConfig(steps=40, validate_every=10, patience=2),
         validation_images=4,
         mission=MissionConfig(budget_s=90.0, altitude_m=25.0, image_size=96),
         labelling=LabellingConfig(self_warmup_images=2),
@@ -402,9 +447,7 @@ PRESETS: dict[str, CampaignConfig] = {
     ),
     "quick": CampaignConfig(
         preset="quick",
-        retrain_steps=200,
-        validate_every=20,
-        patience=3,
+        retraining=RetrainingConfig(steps=200, validate_every=20, patience=3),
         evaluation=EvaluationConfig(scene="default-test", num_images=48),
     ),
     "study": _STUDY,
@@ -426,10 +469,8 @@ PRESETS: dict[str, CampaignConfig] = {
         scene="paper",
         missions=10,
         model="paper",
-        retrain_steps=5000,
-        retrain_schedule="plateau",  # as the study: early stopping never at the peak rate
-        validate_every=100,
-        patience=5,
+        # plateau as the study: early stopping never at the peak rate
+        retraining=RetrainingConfig(steps=5000, schedule="plateau", validate_every=100, patience=5),
         validation_images=50,
         mission=MissionConfig(
             budget_s=1800.0, altitude_m=30.0, image_size=400, stream_interval_s=5.0
@@ -481,6 +522,7 @@ def with_overrides(config: CampaignConfig, overrides: dict) -> CampaignConfig:
     user's imported scene was scored on a procedural town before, silently)."""
     if not isinstance(overrides, dict):
         raise ConfigError(f"overrides must be a table of config keys, got {overrides!r}")
+    overrides = upgrade_legacy_keys(overrides)
     merged = merge_overrides(to_plain(config), overrides)
     evaluation = overrides.get("evaluation")
     names_test = isinstance(evaluation, dict) and "scene" in evaluation

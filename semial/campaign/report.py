@@ -63,7 +63,7 @@ class RunRecord:
         return f"{self.group} [{self.setting}]" if self.setting else self.group
 
 
-_NOT_A_SETTING = {"seed", "threads", "device", "preset", "planner", "labelling.strategy"}
+_NOT_A_SETTING = {"seed", "threads", "preset", "planner", "labelling.strategy"}
 """Config keys that do not set groups apart: the seed (what a group aggregates over), the
 threads and device (how a run computed), the preset's name (its values are compared), and
 planner and strategy (the group's own name)."""
@@ -412,13 +412,13 @@ def _run_table(runs: list[RunRecord]) -> list[str]:
     for run in runs:
         c = run.config
         head = f"| {run.root.name} | {run.label} | {c.seed} | "
-        head += f"{c.retrain_schedule.replace('_', '-')}, at most {c.retrain_budget} steps"
+        head += f"{c.retraining.schedule.replace('_', '-')}, at most {c.retraining.budget} steps"
         if not run.rows:
             lines.append(f"{head} | no mission yet | - | - |")
             continue
         taken = [r.get("train_steps") for r in run.rows]
         steps = ", ".join("?" if n is None else str(n) for n in taken)
-        capped = sum(1 for n in taken if n is not None and n >= c.retrain_budget)
+        capped = sum(1 for n in taken if n is not None and n >= c.retraining.budget)
         wall = sum(float(r.get("wall_time_s", 0.0)) for r in run.rows) / 60
         lines.append(f"{head} | {steps} | {capped}/{len(taken)} | {wall:.1f} |")
     return lines

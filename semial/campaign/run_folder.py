@@ -135,8 +135,8 @@ class RunFolder:
 
         Nothing is changed in an existing folder unless ``force`` (start over; only a run
         folder is ever replaced) or ``resume``. A new run's ``threads`` 0 is resolved to
-        this machine's cores and its ``precision`` ``auto`` to what ``device`` (default: the
-        config's) computes natively, both saved; a resumed run keeps the stored ones.
+        this machine's cores and its ``precision`` ``auto`` to what ``device`` (default:
+        ``auto``) computes natively, both saved; a resumed run keeps the stored ones.
 
         The returned folder holds its lock (close it when done). A folder that another live
         process holds is refused (:class:`sim3d.files.FolderInUseError`) before anything is
@@ -170,7 +170,7 @@ class RunFolder:
         config = replace(
             config,
             threads=resolve_threads(config.threads),
-            precision=resolve_precision(config.precision, device or resolve_device(config.device)),
+            precision=resolve_precision(config.precision, device or resolve_device("auto")),
         )
         if exists:
             # Renamed aside first, so that the old run is gone as a whole or not at all;
@@ -300,6 +300,11 @@ class RunFolder:
         folder = self.root / kind
         folder.mkdir(parents=True, exist_ok=True)
         return folder / f"mission_{mission:02d}{suffix}"
+
+    @staticmethod
+    def checkpoint_path(root: str | os.PathLike, mission: int) -> Path:
+        """The model after mission ``mission`` of the run in ``root`` (read only)."""
+        return Path(root) / "checkpoints" / f"mission_{mission:02d}.pt"
 
     def save_arrays(self, kind: str, mission: int, **arrays: np.ndarray) -> Path:
         path = self.path(kind, mission, ".npz")

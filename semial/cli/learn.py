@@ -72,7 +72,9 @@ def campaign(
     missions: Annotated[int | None, typer.Option(help="Number of missions.")] = None,
     budget: Annotated[float | None, typer.Option(help="Flight budget per mission, s.")] = None,
     threads: Annotated[int | None, typer.Option(help="Torch threads (0: all cores).")] = None,
-    device: Annotated[str | None, typer.Option(help="auto, cpu, cuda or cuda:N.")] = None,
+    device: Annotated[
+        str, typer.Option(help="auto, cpu, cuda or cuda:N (this session's; a resume may move).")
+    ] = "auto",
     config: Annotated[Path | None, typer.Option(help="TOML file of config overrides.")] = None,
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="Override a config key: KEY=VALUE.")
@@ -100,8 +102,6 @@ def campaign(
         "seed": seed,
         "missions": missions,
         "threads": threads,
-        # A resumed run may move to another device: that is this session's, not the config's.
-        "device": None if resume else device,
         "labelling": None if strategy is None else {"strategy": strategy},
         "mission": None if budget is None else {"budget_s": budget},
     }

@@ -34,7 +34,7 @@ def sweep(
 
     data = load_toml(spec)
     if device is not None:
-        data.setdefault("set", {})["device"] = device
+        data["device"] = device
     parsed = parse_spec(data, f"sweep spec {spec}")
     if dry_run:
         from semial.sweep.runner import status_lines, sweep_status

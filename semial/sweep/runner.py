@@ -135,8 +135,9 @@ def status_lines(statuses: list[TrialStatus]) -> list[str]:
     return lines
 
 
-def _prepare(config_data: dict) -> str:
-    """Build (or find) the scenes and the pre-trained checkpoint a trial needs."""
+def _prepare(config_data: dict, device: str) -> str:
+    """Build (or find) the scenes and the pre-trained checkpoint a trial needs on
+    ``device``."""
     import torch
 
     from semial.model.device import resolve_device, resolve_precision
@@ -146,15 +147,16 @@ def _prepare(config_data: dict) -> str:
     torch.set_num_threads(config.threads)  # the checkpoint depends on it, as in the trial
     resolve_scene(config.scene)
     m = config.mission
-    precision = resolve_precision(config.precision, resolve_device(config.device))
+    precision = resolve_precision(config.precision, resolve_device(device))
     path = config.pretrain.checkpoint(
         config.model, m.image_size, m.fov_deg, progress=False, precision=precision
     )
     return str(path)
 
 
-def _run_trial(config_data: dict, folder: str) -> str:
-    """Run or resume one trial; returns "done" or the error (also written to error.txt)."""
+def _run_trial(config_data: dict, folder: str, device: str) -> str:
+    """Run or resume one trial on ``device``; returns "done" or the error (also written to
+    error.txt)."""
     from semial.campaign import run_campaign
 
     root = Path(folder)
@@ -165,7 +167,7 @@ def _run_trial(config_data: dict, folder: str) -> str:
         # look again whether the run exists (it may have begun it).
         with FolderLock(root, kind="run folder", wait=True):
             resume = (root / "config.toml").is_file()
-        run_campaign(config, root, resume=resume, progress=False, wait=True)
+        run_campaign(config, root, resume=resume, progress=False, wait=True, device=device)
     except Exception as err:
         if root.is_dir():
             write_atomic(root / "error.txt", traceback.format_exc())
@@ -357,14 +359,17 @@ def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
             key = json.dumps(parts, sort_keys=True)
             keys.setdefault(key, t.config.to_dict())
         console.log(f"preparing {len(keys)} distinct scene and pre-training set(s)")
-        for ref in [prepare.remote(data) for data in keys.values()]:
+        for ref in [prepare.remote(data, spec.device) for data in keys.values()]:
             try:
                 ray.get(ref)
             except Exception as err:  # the trials needing it fail with their own error
                 console.log(f"preparing failed: {err}")
         started: dict[str, float] = {}
         state = {t.name: "waiting" for t in todo}
-        refs = {trial.remote(t.config.to_dict(), str(folders[t.name])): t.name for t in todo}
+        refs = {
+            trial.remote(t.config.to_dict(), str(folders[t.name]), spec.device): t.name
+            for t in todo
+        }
         pending = list(refs)
 
         def table():

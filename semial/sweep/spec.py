@@ -3,6 +3,7 @@
 ::
 
     preset = "quick"                 # the base campaign preset
+    device = "auto"                  # where the trials run (auto, cpu, cuda, cuda:N)
     cpus_per_trial = 1               # CPUs (= torch threads) each trial declares and uses
     gpus_per_trial = 0.0             # GPUs each trial declares (fractions share one GPU)
 
@@ -45,10 +46,11 @@ from semial.campaign.config import (
     with_overrides,
 )
 from semial.config_io import ConfigError, load_toml
+from semial.model.device import DEVICE_CHOICES, is_device_spec
 
 __all__ = ["SweepSpec", "Trial", "load_spec", "parse_spec"]
 
-_TOP_KEYS = ("preset", "cpus_per_trial", "gpus_per_trial", "set", "grid", "variants")
+_TOP_KEYS = ("preset", "device", "cpus_per_trial", "gpus_per_trial", "set", "grid", "variants")
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,9 @@ class SweepSpec:
     trials: tuple[Trial, ...]
     cpus_per_trial: int
     gpus_per_trial: float
+    device: str
+    """Where every trial runs (``semial sweep --device`` sets it); not part of the trials'
+    configs, so a sweep may move to another machine and resume."""
     data: dict
     """The spec as read (plain data), saved beside the trials as ``sweep.toml``."""
 
@@ -118,6 +123,9 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
         raise ConfigError(f"{where}: cpus_per_trial must be an integer >= 1, got {cpus!r}")
     if isinstance(gpus, bool) or not isinstance(gpus, int | float) or not 0 <= gpus <= 64:
         raise ConfigError(f"{where}: gpus_per_trial must be a number >= 0, got {gpus!r}")
+    device = data.get("device", "auto")
+    if not isinstance(device, str) or not is_device_spec(device):
+        raise ConfigError(f"{where}: device: choose {DEVICE_CHOICES}, got {device!r}")
     fixed = data.get("set", {})
     grid = data.get("grid", {})
     variants = data.get("variants", [{}])
@@ -171,7 +179,7 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
                 raise ConfigError(f"{where}: two trials are both named {name!r}; rename a variant")
             names.add(name)
             trials.append(Trial(name, config))
-    return SweepSpec(tuple(trials), cpus, float(gpus), data)
+    return SweepSpec(tuple(trials), cpus, float(gpus), device, data)
 
 
 def _refuse_overlap(where: str, table: str, fixed: dict, grid: dict) -> None:

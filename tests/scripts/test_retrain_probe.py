@@ -32,12 +32,12 @@ def full_run(tmp_path_factory):
 def test_the_runs_budget_reproduces_its_miou_and_others_are_tried(full_run, tmp_path):
     run, config = full_run
     out = tmp_path / "probe.jsonl"
-    budgets = [str(config.retrain_steps), "10"]
+    budgets = [str(config.retraining.steps), "10"]
     cmd = [sys.executable, SCRIPT, str(run), "0", *budgets, "--out", str(out)]
     subprocess.run(cmd, check=True, capture_output=True, env=ENV, timeout=600)
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     state = json.loads((run / "state.json").read_text())["missions"][0]
-    assert [r["budget"] for r in rows] == [config.retrain_steps, 10]
+    assert [r["budget"] for r in rows] == [config.retraining.steps, 10]
     assert rows[0]["miou"] == pytest.approx(state["miou"], abs=1e-4)
     assert rows[0]["steps"] == state["train_steps"]
     assert rows[0]["images"] == state["train_images"] > 0

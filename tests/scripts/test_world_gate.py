@@ -60,7 +60,7 @@ def test_a_tiny_gate_runs_every_training_once_and_resumes(tmp_path, monkeypatch,
     monkeypatch.setattr(gate, "GATE_EVALUATION", {**gate.GATE_EVALUATION, "validation_images": 4})
     out = tmp_path / "gate" / "gate.jsonl"
     argv = ["world_gate.py", "--preset", "smoke", "--out", str(out)]
-    argv += ["--set", "retrain_steps=20", "--set", "evaluation.test_fraction=0.45"]
+    argv += ["--set", "retraining.steps=20", "--set", "evaluation.test_fraction=0.45"]
     monkeypatch.setattr(sys, "argv", argv)
     gate.main()
     rows = [json.loads(line) for line in out.read_text().splitlines()]

@@ -186,16 +186,19 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
         ({"seed": True}, "seed: input should be a valid integer, got True"),
         ({"seed": 10**20}, "seed: input should be less than or equal to 4294967295"),
         ({"labelling": {"human_beta": 2.0}}, "labelling.human_beta: input should be less than"),
-        ({"retrain_steps": 0}, "retrain_steps: input should be greater than or equal to 1"),
-        ({"validate_every": 50}, "validate_every: 50 steps exceed retrain_steps 40"),
+        (
+            {"retraining": {"steps": 0}},
+            "retraining.steps: input should be greater than or equal to 1",
+        ),
+        (
+            {"retraining": {"validate_every": 50}},
+            "retraining: validate_every: 50 steps exceed steps 40",
+        ),
         ({"evaluation": {"test_fraction": 1.5}}, "evaluation.test_fraction: input should be less"),
         ({"mission": {"altitude_m": 80.0}}, "mission.altitude_m: 80.0 m lies outside the flight"),
         ({"planner_options": {"altitudes_m": "abc"}}, "planner_options.altitudes_m: input should"),
         ({"planner_options": {"name": "x"}}, r"unknown key\(s\) name in planner_options"),
-        (
-            {"device": "gpu"},
-            r"device: choose auto, cpu, cuda or cuda:N \(N = 0, 1, ...\), got 'gpu'",
-        ),
+        ({"device": "cpu"}, "device: where a run goes is not a config key but the session"),
     ],
 )
 def test_bad_configs_are_refused_when_built(overrides, match):
@@ -224,7 +227,7 @@ def test_runs_that_may_not_start_lose_nothing(smoke_run, tmp_path):
         from semial.model.device import DeviceError
 
         with pytest.raises(DeviceError, match="cuda"):
-            run_campaign(smoke(device="cuda"), tmp_path / "gpu", progress=False)
+            run_campaign(smoke(), tmp_path / "gpu", progress=False, device="cuda")
         assert not (tmp_path / "gpu").exists()
         with pytest.raises(DeviceError, match="cuda"):  # a resume on a missing GPU too
             run_campaign(None, out, resume=True, device="cuda", progress=False)

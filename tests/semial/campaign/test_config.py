@@ -42,3 +42,34 @@ def test_scene_roles_name_the_test_set_and_warn_of_a_procedural_one(tmp_path):
     assert scene_roles(quick) == [
         "flying 'default'; test set: 'default-test'; pre-training on 'source'"
     ]
+
+
+def test_retraining_keys_of_earlier_versions_read_into_their_section():
+    """A config.toml, sweep file or --set of before the ``retraining`` section still means
+    what it meant: its top-level keys land in the section under their new names (old run
+    folders resume)."""
+    import pytest
+
+    from semial.campaign import CampaignConfig
+    from semial.config_io import ConfigError
+
+    study = campaign_preset("study")
+    flat = study.to_dict()
+    section = flat.pop("retraining")
+    flat.update(
+        retrain=section["start"],
+        retrain_steps=section["steps"],
+        retrain_schedule=section["schedule"],
+        validate_every=section["validate_every"],
+        patience=section["patience"],
+        class_weighting=section["class_weighting"],
+        retrain_frozen_blocks=section["frozen_blocks"],
+        device="cuda",  # a config key then; the session's choice now, so a stored one is dropped
+    )
+    assert CampaignConfig.from_dict(flat) == study
+    old = with_overrides(study, {"retrain_steps": 1000, "retrain": "finetune"})
+    assert (old.retraining.steps, old.retraining.start) == (1000, "finetune")
+    assert old == with_overrides(study, {"retraining": {"steps": 1000, "start": "finetune"}})
+    assert old.retraining.schedule == "plateau"  # the rest of the section is the preset's
+    with pytest.raises(ConfigError, match="retrain_steps: given also as retraining.steps"):
+        with_overrides(study, {"retrain_steps": 10, "retraining": {"steps": 20}})

@@ -198,18 +198,16 @@ def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
             tmp_path / f"s{steps}-{seed}", seed=seed, rows=[(0, 5, 1000, miou, 0.5, 0.1)]
         )
         text = (root / "config.toml").read_text()
-        assert "retrain_steps = 40" in text  # the smoke preset's
-        (root / "config.toml").write_text(
-            text.replace("retrain_steps = 40", f"retrain_steps = {steps}")
-        )
+        assert "[retraining]" in text and "\nsteps = 40\n" in text  # the smoke preset's
+        (root / "config.toml").write_text(text.replace("\nsteps = 40\n", f"\nsteps = {steps}\n"))
         runs.append(root)
     lines = write_report(runs, tmp_path / "report").read_text().splitlines()
     assert (
-        "| frontier / semi [retrain_steps=30] | 0 | 2 | 5.0 | 1000 | - | - | 0.300 ± 0.141 | "
+        "| frontier / semi [retraining.steps=30] | 0 | 2 | 5.0 | 1000 | - | - | 0.300 ± 0.141 | "
         "0.500 ± 0.000 | 0.100 |" in lines
     )
     assert (
-        "| frontier / semi [retrain_steps=40] | 0 | 1 | 5.0 | 1000 | - | - | 0.600 ± 0.000 | "
+        "| frontier / semi [retraining.steps=40] | 0 | 1 | 5.0 | 1000 | - | - | 0.600 ± 0.000 | "
         "0.500 ± 0.000 | 0.100 |" in lines
     )
-    assert "## At retrain_steps=30" in lines and "## At retrain_steps=40" in lines
+    assert "## At retraining.steps=30" in lines and "## At retraining.steps=40" in lines

@@ -57,12 +57,13 @@ def test_retraining_runs_to_convergence_within_one_budget_for_every_strategy():
     # as a run folder resolves it on a CPU without native bfloat16
     config = with_overrides(campaign_preset("study"), {"precision": "float32"})
     cfg = retrain_config(config, seed=7)
-    assert cfg.epochs * cfg.steps_per_epoch == config.retrain_steps == 2000
+    assert cfg.epochs * cfg.steps_per_epoch == config.retraining.steps == 2000
     assert cfg.schedule == "plateau"  # the budget only caps it
     # a budget between two validations is rounded down to whole validation intervals
-    odd = with_overrides(config, {"retrain_steps": 2010})
-    assert odd.retrain_budget == 2000 == retrain_config(odd, seed=7).epochs * 20
-    assert cfg.steps_per_epoch == config.validate_every and cfg.patience == config.patience
+    odd = with_overrides(config, {"retraining": {"steps": 2010}})
+    assert odd.retraining.budget == 2000 == retrain_config(odd, seed=7).epochs * 20
+    assert cfg.steps_per_epoch == config.retraining.validate_every
+    assert cfg.patience == config.retraining.patience
     semi = with_overrides(config, {"labelling": {"strategy": "semi"}})
     assert retrain_config(semi, seed=7) == cfg
 

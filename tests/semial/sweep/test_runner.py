@@ -103,7 +103,11 @@ def test_trials_run_by_an_older_preset_are_refused(grid_sweep, monkeypatch):
 
     out, _ = grid_sweep
     before = listing(out)
-    monkeypatch.setitem(PRESETS, "smoke", replace(PRESETS["smoke"], retrain_steps=39))
+    monkeypatch.setitem(
+        PRESETS,
+        "smoke",
+        replace(PRESETS["smoke"], retraining=replace(PRESETS["smoke"].retraining, steps=39)),
+    )
     with pytest.raises(OutputError, match="4 trial folder.s. in .* another config"):
         run_sweep(parse_spec(GRID), out)
     assert listing(out) == before

@@ -67,7 +67,10 @@ def test_scene_folders_become_absolute(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     ("data", "match"),
     [
-        ({"presett": "smoke"}, r"unknown key\(s\) presett in sweep spec; .*preset, cpus_per"),
+        (
+            {"presett": "smoke"},
+            r"unknown key\(s\) presett in sweep spec; .*preset, device, cpus_per",
+        ),
         ({"grid": {"seed": []}}, "grid.seed must be a non-empty list"),
         ({"grid": {"seed": 3}}, "grid.seed must be a non-empty list"),
         ({"grid": {"planner": ["zigzag"]}}, "trial zigzag: planner: unknown planner 'zigzag'"),
@@ -75,6 +78,8 @@ def test_scene_folders_become_absolute(tmp_path, monkeypatch):
         ({"grid": {"mission.budgett_s": [1]}}, r"unknown key\(s\) budgett_s in mission"),
         ({"cpus_per_trial": 0}, "cpus_per_trial must be an integer >= 1"),
         ({"gpus_per_trial": "one"}, "gpus_per_trial must be a number >= 0"),
+        ({"device": "gpu"}, r"device: choose auto, cpu, cuda or cuda:N \(N = 0, 1, ...\), got"),
+        ({"set": {"device": "cuda"}}, "device: where a run goes is not a config key"),
         ({"set": {"threads": 2}}, "set cpus_per_trial instead of threads"),
         ({"preset": "huge"}, "unknown preset 'huge'"),
         ({"grid": {"scene": ["../.hidden"]}}, "trial hidden: scene: no scene recipe"),
@@ -116,3 +121,13 @@ def test_load_spec_names_the_file(tmp_path):
 def test_the_shipped_sweep_specs_are_valid(path):
     spec = load_spec(path)
     assert spec.trials and all(t.config.threads == spec.cpus_per_trial for t in spec.trials)
+
+
+def test_the_device_is_the_sweeps_not_the_trials_configs():
+    spec = parse_spec({"preset": "smoke", "device": "cpu", "grid": {"seed": [0, 1]}})
+    assert spec.device == "cpu"
+    assert parse_spec({"preset": "smoke"}).device == "auto"
+    # the trials' configs do not change with it, so a sweep may move and resume
+    assert [t.config for t in spec.trials] == [
+        t.config for t in parse_spec({"preset": "smoke", "grid": {"seed": [0, 1]}}).trials
+    ]
