@@ -2,20 +2,23 @@
 precision and memory format beside float32 eager (NCHW).
 
 For each preset and each variant (float32 / bfloat16 autocast, NCHW / channels-last):
-MC-dropout inference of a batch of 8 images at the preset's resolution with the T samples
-batched (chunks of the preset's batch_limit), in ms per image, and one training step of
-batch 8 (collate onto the device, forward, weighted cross entropy, backward, AdamW step:
-the trainer's own ``train_step``) in ms. Each figure comes with its arithmetic (GFLOP,
-counted by ``torch.utils.flop_counter``, which counts a transposed or dilated convolution
-as a dense one), the rate it reached (GFLOP/s), that rate as a share of this device's
-practical peak in that precision (the faster of a 1024^2 and a 2048^2 matmul timed in the
-same run; a convolution can beat it slightly) and the ratio to float32 eager NCHW. The T
-sequential passes of one input (the reference's way) are timed once per preset, in
-float32 eager. On CUDA every timing waits for the GPU to finish; channels-last is a CPU
+MC-dropout inference of a batch of 8 images (``--batch``) at the preset's resolution
+with the T samples batched (chunks of the preset's batch_limit), in ms per image, and
+one training step of the same batch (collate onto the device, forward, weighted cross
+entropy, backward, AdamW step: the trainer's own ``train_step``) in ms. Each figure
+comes with its arithmetic (GFLOP, counted by ``torch.utils.flop_counter``, which counts
+a transposed or dilated convolution as a dense one), the rate it reached (GFLOP/s), that
+rate as a share of this device's practical peak in that precision (the faster of a
+1024^2 and a 2048^2 matmul timed in the same run; a convolution can beat it slightly)
+and the ratio to float32 eager NCHW. The T sequential passes of one input (the
+reference's way) are timed once per preset, in float32 eager.
+On CUDA every timing waits for the GPU to finish; channels-last is a CPU
 setting (``semial.model.device.memory_format``), so on CUDA the two layouts coincide.
 
     python benchmarks/bench_model.py [--device cpu|cuda|auto] [--quick] [--presets cpu paper]
-        [--threads 1]
+        [--threads 1] [--batch 8] [--precisions float32 bfloat16]
+
+A smoke run (the full test tier's): ``--quick --presets cpu --batch 1 --precisions float32``.
 """
 
 from __future__ import annotations
@@ -38,7 +41,6 @@ from semial.training.presets import MODEL_PRESETS, ModelPreset  # noqa: E402
 from semial.training.trainer import train_step  # noqa: E402
 
 NUM_CLASSES = 6
-BATCH = 8
 VARIANTS = (  # (name, autocast, channels_last); the first is the baseline of every ratio
     ("fp32 eager", None, False),
     ("fp32 channels_last", None, True),
@@ -86,21 +88,23 @@ def bench_preset(
     rng: np.random.Generator,
     device: torch.device,
     peaks: dict[str | None, float],
+    batch: int = 8,
+    variants: tuple = VARIANTS,
 ) -> None:
     size = preset.image_size
     tag = f"{preset.name:6s} {size} px width {preset.network.width}"
-    images = rng.integers(0, 256, (BATCH, size, size, 3), dtype=np.uint8)
+    images = rng.integers(0, 256, (batch, size, size, 3), dtype=np.uint8)
     samples = [
         Sample.from_labels(img, rng.integers(0, NUM_CLASSES, (size, size)).astype(np.uint8))
         for img in images
     ]
     t, limit = preset.inference.num_samples, preset.inference.batch_limit
     base: dict[str, float] = {}
-    for name, autocast, channels_last in VARIANTS:
+    for name, autocast, channels_last in variants:
         model = preset.build(NUM_CLASSES, seed=0, device=device)
         inference = replace(preset.inference, autocast=autocast, channels_last=channels_last)
         predictor = inference.build(model)
-        mc_flops = _flops(lambda p=predictor: p(images[:1])) * BATCH
+        mc_flops = _flops(lambda p=predictor: p(images[:1])) * batch
         mc_s = _best_of(lambda p=predictor: p(images), repeats, device)
         training = replace(preset.training, autocast=autocast, channels_last=channels_last)
         fmt = memory_format(model, channels_last)
@@ -113,7 +117,7 @@ def bench_preset(
         step_flops = _flops(step)
         step_s = _best_of(step, repeats, device)
         for what, seconds, flops, unit in (
-            ("mc batched", mc_s / BATCH, mc_flops / BATCH, "ms/image"),
+            ("mc batched", mc_s / batch, mc_flops / batch, "ms/image"),
             ("train step", step_s, step_flops, "ms/step "),
         ):
             base.setdefault(what, seconds)
@@ -139,7 +143,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="one timed repeat instead of 3")
     parser.add_argument("--presets", nargs="+", default=list(MODEL_PRESETS))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--batch", type=int, default=8, help="images per timed batch")
+    parser.add_argument(
+        "--precisions", nargs="+", choices=("float32", "bfloat16"), default=["float32", "bfloat16"]
+    )
     args = parser.parse_args()
+    if args.batch < 1:
+        parser.error(f"--batch: at least 1 image, got {args.batch}")
     try:
         device = resolve_device(args.device)
     except DeviceError as err:
@@ -147,19 +157,20 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     repeats = 1 if args.quick else 3
     info = device_info(device)
-    peaks = {
-        None: peak_gflops(device, torch.float32, repeats),
-        "bfloat16": peak_gflops(device, torch.bfloat16, repeats),
-    }
+    # float32 eager stays: it is the baseline of every ratio
+    variants = tuple(v for v in VARIANTS if v[1] is None or "bfloat16" in args.precisions)
+    peaks = {None: peak_gflops(device, torch.float32, repeats), "bfloat16": float("nan")}
+    if "bfloat16" in args.precisions:
+        peaks["bfloat16"] = peak_gflops(device, torch.bfloat16, repeats)
     print(
         f"torch {info['torch']} on {info['device']} ({info['name']}), {args.threads} threads, "
         f"native bfloat16: {native_bfloat16(device)}, best of {repeats} after warm-up; "
-        f"peak (matmul): fp32 {peaks[None]:.0f} GFLOP/s, bf16 {peaks['bfloat16']:.0f} "
-        "GFLOP/s"
+        f"peak (matmul): fp32 {peaks[None]:.0f} GFLOP/s, bf16 "
+        + ("not timed" if np.isnan(peaks["bfloat16"]) else f"{peaks['bfloat16']:.0f} GFLOP/s")
     )
     rng = np.random.default_rng(0)
     for name in args.presets:
-        bench_preset(MODEL_PRESETS[name], repeats, rng, device, peaks)
+        bench_preset(MODEL_PRESETS[name], repeats, rng, device, peaks, args.batch, variants)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import gc  # noqa: E402
 import multiprocessing as mp  # noqa: E402
+import queue as queue_module  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -273,7 +274,16 @@ def in_process(size: float, same_frames: int | None) -> dict[str, float]:
     queue = ctx.Queue()
     proc = ctx.Process(target=run_world, args=(size, same_frames, queue))
     proc.start()
-    out = queue.get()
+    # A child that dies (an exception, the OOM killer) puts nothing: stop, do not wait.
+    while True:
+        try:
+            out = queue.get(timeout=5.0)
+            break
+        except queue_module.Empty:
+            if not proc.is_alive():
+                raise SystemExit(
+                    f"the {size:.0f} m world's process died (exit {proc.exitcode})"
+                ) from None
     proc.join()
     return out
 

@@ -1,0 +1,55 @@
+"""A smoke run of every benchmark at a tiny size (the full tier): each script runs to its
+end on this machine and prints its figures. Timings are not judged here (benchmarks compare
+against a baseline of the same run; tests never time anything), only that the script works,
+so that a change cannot break a benchmark unnoticed (bench_scale.py once did)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+SMOKE_RUNS = {
+    "bench_mapping.py": (["--quick"], "load average at end"),
+    "bench_mission.py": (["--steps", "2", "--threads", "1"], "ratio sequential / batched step"),
+    "bench_model.py": (
+        ["--quick", "--presets", "cpu", "--batch", "1", "--precisions", "float32"],
+        "mc sequential T=",
+    ),
+    "bench_planning.py": (["--budget", "60", "--starts", "1", "--legs", "3"], "OMPL legs:"),
+    "bench_render.py": (["--repeats", "2"], "ratio full frame / crop"),
+    "bench_scale.py": (["--quick"], "memory GiB"),
+    "fuzz_inputs.py": (["--examples", "40"], "files lost: 0"),
+    "kill_campaign.py": (["--kills", "1"], "metrics identical: 1/1 trials"),
+}
+"""Each benchmark's smallest arguments and a line its output must contain."""
+
+
+def test_every_benchmark_has_a_smoke_run():
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    assert scripts == set(SMOKE_RUNS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", sorted(SMOKE_RUNS))
+def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
+    args, expected = SMOKE_RUNS[script]
+    if script == "bench_planning.py":
+        args = [*args, "--png-dir", str(tmp_path / "paths")]
+    if script == "kill_campaign.py":
+        args = [*args, "--work", str(tmp_path / "work")]
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out[-3000:]
+    assert expected in out, out[-3000:]
