@@ -33,7 +33,15 @@ from sim3d.recipes import resolve_scene
 from sim3d.render import Renderer
 from sim3d.scene import Scene, SceneError
 
-__all__ = ["TEST_SEED", "World", "class_mix", "nadir_views", "stratified_views", "tiled_views"]
+__all__ = [
+    "TEST_SEED",
+    "World",
+    "class_mix",
+    "held_out_images",
+    "nadir_views",
+    "stratified_views",
+    "tiled_views",
+]
 
 TEST_SEED = 20_240_101
 """Seed of the test poses: the same test images for every run seed and planner."""
@@ -71,20 +79,7 @@ class World:
         )
         self.start = start_position(m.starts, config.seed, self.area.size_m, m.altitude_m)
         half = m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
-        if e.layout == "tiled":
-            poses = tiled_views(self.test_area, e.altitude_m, 2 * half)
-        else:
-            poses = nadir_views(
-                self.test_area,
-                e.num_images,
-                e.altitude_m,
-                half,
-                np.random.default_rng(TEST_SEED),
-                e.random_yaw,
-            )
-        frames = Renderer(self.test_area).render_many(poses, self.intrinsics)
-        self.test_rgb = np.stack([f.rgb for f in frames])
-        self.test_labels = np.stack([f.labels for f in frames])
+        self.test_rgb, self.test_labels = _test_images(config, self.test_area, self.intrinsics)
         rng = np.random.default_rng([config.seed, VALIDATION_STREAM])
         views = stratified_views if config.validation_layout == "stratified" else nadir_views
         poses = views(self.area, config.validation_images, m.altitude_m, half, rng, False)
@@ -112,6 +107,39 @@ class World:
         lo = np.array([0.0, 0.0, float(self.area.dsm.min()) - 2.0])
         hi = np.array([sx, sy, self.flight.max_altitude_m])
         return config.map.build(lo, hi, self.area.classes.num_classes)
+
+
+def _test_images(
+    config: CampaignConfig, test_area: Scene, intrinsics: Intrinsics
+) -> tuple[np.ndarray, np.ndarray]:
+    """The test views of ``test_area`` by ``config.evaluation``: RGB (N, H, W, 3) uint8 and
+    ground-truth labels (N, H, W) uint8."""
+    e, m = config.evaluation, config.mission
+    half = m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
+    if e.layout == "tiled":
+        poses = tiled_views(test_area, e.altitude_m, 2 * half)
+    else:
+        poses = nadir_views(
+            test_area,
+            e.num_images,
+            e.altitude_m,
+            half,
+            np.random.default_rng(TEST_SEED),
+            e.random_yaw,
+        )
+    frames = Renderer(test_area).render_many(poses, intrinsics)
+    return np.stack([f.rgb for f in frames]), np.stack([f.labels for f in frames])
+
+
+def held_out_images(config: CampaignConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The test images of ``config``'s world alone (as :class:`World` has them, without its
+    renderer, planning context and validation set): RGB (N, H, W, 3) uint8 and labels
+    (N, H, W) uint8."""
+    e, m = config.evaluation, config.mission
+    scene = resolve_scene(config.scene)
+    test_area = scene.split(e.test_fraction)[1] if e.scene is None else resolve_scene(e.scene)
+    intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
+    return _test_images(config, test_area, intrinsics)
 
 
 def nadir_views(

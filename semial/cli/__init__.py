@@ -18,6 +18,7 @@ import typer
 from semial.cli import demo as demo_cmds
 from semial.cli import learn as learn_cmds
 from semial.cli import scene as scene_cmds
+from semial.cli import sequence as sequence_cmds
 from semial.cli import sweep as sweep_cmds
 from sim3d.errors import UserError
 
@@ -48,6 +49,7 @@ app.command("report")(learn_cmds.report)
 app.command("list")(learn_cmds.list_)
 app.command("viz")(learn_cmds.viz)
 app.command("sweep")(sweep_cmds.sweep)
+app.command("sequence")(sequence_cmds.sequence)
 
 _DEBUG = {"on": False}
 

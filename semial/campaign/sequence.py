@@ -1,0 +1,283 @@
+"""A deployment sequence: one robot flown over one world after another, the model carried
+from each deployment to the next, scored after each on every world of the sequence (issue
+31; the measures are in :mod:`semial.campaign.transfer`).
+
+Each deployment is an ordinary campaign (the sequence's ``campaign`` config, with the
+deployment's scene and test scene) in its own run folder ``OUT/deployment_NN``; from the
+second on, it starts from the previous deployment's final model (``pretrain.weights``), and
+``retraining.start = "pretrained"`` re-trains from that start after each mission. No earlier
+world's images are replayed: the memory strategy is "none" (fine-tuning on the new world
+only), the baseline every replay strategy is to be measured against.
+
+::
+
+    OUT/sequence.toml          the sequence's config (what decides its results)
+    OUT/deployment_00/ ...     one run folder per deployment (resumable as any run)
+    OUT/transfer.json          the accuracy matrix, row by row as the models are scored,
+                               with each deployment's human labels
+
+A killed sequence resumes where it stopped (``resume``): finished deployments are skipped,
+the unfinished one resumes at its last completed mission, rows already scored are kept.
+One process writes a sequence folder at a time (it is locked while the sequence runs).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field
+from pydantic.dataclasses import dataclass as config_dataclass
+
+from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
+from semial.campaign.transfer import TransferMeasures, transfer_measures
+from semial.config_io import STRICT, ConfigError, from_plain, load_toml, to_plain, write_toml_atomic
+from sim3d.files import FolderLock, check_output_folder, write_atomic
+
+__all__ = [
+    "Deployment",
+    "SequenceConfig",
+    "SequenceResult",
+    "deployment_config",
+    "parse_sequence",
+    "run_sequence",
+]
+
+MARKER = "sequence.toml"
+
+
+@config_dataclass(frozen=True, config=STRICT)
+class Deployment:
+    """One world of a sequence."""
+
+    scene: Annotated[str, Field(min_length=1)]
+    """Scene folder or recipe name flown in this deployment."""
+    test_scene: str | None = None
+    """Where the deployment's world is scored: a scene of its own (e.g. ``study-test``), or
+    None: a held-out strip of ``scene`` (``evaluation.test_fraction``)."""
+
+
+@config_dataclass(frozen=True, config=STRICT)
+class SequenceConfig:
+    """Everything that decides a sequence's results."""
+
+    deployments: Annotated[tuple[Deployment, ...], Field(min_length=1)]
+    """The worlds in the order they are flown."""
+    campaign: CampaignConfig = field(default_factory=lambda: campaign_preset("quick"))
+    """The campaign of every deployment (planner, strategy, missions, model...); its
+    ``scene`` and ``evaluation.scene`` are replaced by each deployment's."""
+
+    def to_dict(self) -> dict:
+        return to_plain(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SequenceConfig:
+        """The config of plain data (a ``sequence.toml``); ``campaign`` is read as a
+        campaign config file is (old keys included)."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"a sequence config must be a table, got {data!r}")
+        campaign = data.get("campaign", campaign_preset("quick").to_dict())
+        if not isinstance(campaign, dict):
+            raise ConfigError(f"campaign: must be a table of config keys, got {campaign!r}")
+        full = CampaignConfig.from_dict(campaign).to_dict()
+        return from_plain(cls, {**data, "campaign": full})
+
+
+@dataclass(frozen=True)
+class SequenceResult:
+    root: Path
+    scores: np.ndarray
+    """The accuracy matrix (T + 1, T) of test mIoU: row 0 the model before the first
+    deployment, row i + 1 after deployment i; column j world j."""
+    measures: TransferMeasures
+
+
+def parse_sequence(data: dict, where: str = "sequence file") -> SequenceConfig:
+    """A sequence from a sequence file's data: ``preset`` (the campaign preset of every
+    deployment, default ``quick``), ``[set]`` (overrides of it, any config key, dotted or
+    nested) and ``[[deployments]]`` (``scene``, optional ``test_scene``)."""
+    from semial.campaign.config import merge_overrides
+
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where} must be a table, got {data!r}")
+    unknown = sorted(set(data) - {"preset", "set", "deployments"})
+    if unknown:
+        raise ConfigError(
+            f"unknown key(s) {', '.join(unknown)} in {where}; the keys that exist are: "
+            "preset, set, deployments"
+        )
+    preset = data.get("preset", "quick")
+    if not isinstance(preset, str):
+        raise ConfigError(f"{where}: preset must be a preset name, got {preset!r}")
+    fixed = data.get("set", {})
+    if not isinstance(fixed, dict):
+        raise ConfigError(f"{where}: [set] must be a table of config keys")
+    overrides: dict = {}
+    for key, value in fixed.items():  # dotted keys as a sweep's [set] has them
+        nested: dict = {key.split(".")[-1]: value}
+        for part in reversed(key.split(".")[:-1]):
+            nested = {part: nested}
+        overrides = merge_overrides(overrides, nested)
+    campaign = with_overrides(campaign_preset(preset), overrides)
+    deployments = data.get("deployments")
+    if not isinstance(deployments, list) or not deployments:
+        raise ConfigError(f"{where}: name the worlds as [[deployments]] tables (scene = ...)")
+    return from_plain(SequenceConfig, {"deployments": deployments, "campaign": campaign.to_dict()})
+
+
+def deployment_config(
+    sequence: SequenceConfig, index: int, start: Path | None = None
+) -> CampaignConfig:
+    """The campaign config of deployment ``index``: the sequence's campaign on its world,
+    started from checkpoint ``start`` (the previous deployment's final model; None: the
+    campaign's own pre-training)."""
+    d = sequence.deployments[index]
+    overrides: dict = {"scene": d.scene, "evaluation": {"scene": d.test_scene or "none"}}
+    if start is not None:
+        overrides["pretrain"] = {"weights": str(start)}
+    return with_overrides(sequence.campaign, overrides)
+
+
+def _folder(root: Path, index: int) -> Path:
+    return root / f"deployment_{index:02d}"
+
+
+def _missions_done(folder: Path) -> int:
+    state = folder / "state.json"
+    if not state.is_file():
+        return 0
+    return len(json.loads(state.read_text()).get("missions", []))
+
+
+def _read_rows(root: Path) -> list[dict]:
+    path = root / "transfer.json"
+    return json.loads(path.read_text())["rows"] if path.is_file() else []
+
+
+def _write_rows(root: Path, rows: list[dict], worlds: list[str]) -> None:
+    write_atomic(root / "transfer.json", json.dumps({"worlds": worlds, "rows": rows}, indent=1))
+
+
+def _open(config: SequenceConfig | None, root: Path, resume: bool, force: bool) -> SequenceConfig:
+    """Check the folder and the config before anything runs; returns the config to run."""
+    marker = root / MARKER
+    if resume:
+        if not marker.is_file():
+            raise ConfigError(f"{root} holds no sequence ({MARKER}); start it without --resume")
+        stored = SequenceConfig.from_dict(load_toml(marker))
+        if config is not None and config.to_dict() != stored.to_dict():
+            raise ConfigError(
+                f"the options differ from the sequence's {MARKER} in {root}; resume without "
+                "changing them (or start a new sequence folder)"
+            )
+        return stored
+    if config is None:
+        raise ConfigError("a new sequence needs a config")
+    if check_output_folder(root, marker=MARKER, kind="sequence folder", force=force):
+        import shutil
+
+        shutil.rmtree(root)
+    root.mkdir(parents=True, exist_ok=True)
+    write_toml_atomic(marker, config.to_dict())
+    return config
+
+
+def run_sequence(
+    config: SequenceConfig | None,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    device: str = "auto",
+    progress: bool = True,
+) -> SequenceResult:
+    """Run (or resume: ``config`` None takes the stored one) the sequence into ``out``;
+    returns its accuracy matrix and transfer measures (also in ``OUT/transfer.json``)."""
+    from semial.campaign.campaign import run_campaign
+    from semial.campaign.run_folder import RunFolder
+    from semial.campaign.world import held_out_images
+    from semial.model.device import resolve_device
+    from sim3d.recipes import check_scene
+
+    root = Path(out)
+    where = resolve_device(device)  # a missing GPU is refused before anything is written
+    if resume and force:
+        raise ConfigError("--resume and --force contradict each other; pass one")
+    if config is not None:  # every world is checked before any folder is touched
+        for c in (deployment_config(config, i) for i in range(len(config.deployments))):
+            for spec in (c.scene, c.evaluation.scene):
+                if spec is not None:
+                    check_scene(spec)
+    sequence = _open(config, root, resume, force)
+    worlds = [deployment_config(sequence, i) for i in range(len(sequence.deployments))]
+    names = [d.scene for d in sequence.deployments]
+    with FolderLock(root, kind="sequence folder"):
+        tests = [held_out_images(c) for c in worlds]
+        rows = _read_rows(root)
+        start: Path | None = None
+        for i in range(len(worlds)):
+            folder = _folder(root, i)
+            cfg = deployment_config(sequence, i, start)
+            if _missions_done(folder) < cfg.missions:
+                exists = (folder / "config.toml").is_file()
+                run_campaign(
+                    None if exists else cfg,
+                    folder,
+                    resume=exists,
+                    progress=progress,
+                    device=device,
+                )
+            stored = RunFolder.stored_config(folder)  # threads and precision resolved
+            if not rows:  # row 0: the model the first deployment started from
+                first = stored.pretrain.checkpoint(
+                    stored.model,
+                    stored.mission.image_size,
+                    stored.mission.fov_deg,
+                    progress=progress,
+                    device=where,
+                    precision=stored.precision,
+                )
+                rows.append(_score_row(stored, first, tests, where, "pre-trained", None))
+                _write_rows(root, rows, names)
+            final = RunFolder.checkpoint_path(folder, cfg.missions - 1)
+            if len(rows) < i + 2:
+                state = json.loads((folder / "state.json").read_text())
+                rows.append(_score_row(stored, final, tests, where, f"deployment {i}", state))
+                _write_rows(root, rows, names)
+            start = final
+    scores = np.array([r["miou"] for r in rows], dtype=np.float64)
+    return SequenceResult(root, scores, transfer_measures(scores))
+
+
+def _score_row(
+    config: CampaignConfig,
+    checkpoint: Path,
+    tests: list[tuple[np.ndarray, np.ndarray]],
+    device,
+    name: str,
+    state: dict | None,
+) -> dict:
+    """One row of the accuracy matrix: the checkpoint's test scores on every world, with
+    the human labels the deployment took (None for the pre-trained model)."""
+    from semial.campaign.campaign import evaluate_images
+    from semial.mapping.threads import torch_threads
+    from semial.model import load_checkpoint
+
+    model = load_checkpoint(checkpoint, device=device).model
+    with torch_threads(config.threads):  # as the campaign scores: sums depend on threads
+        scores = [evaluate_images(config, rgb, labels, model) for rgb, labels in tests]
+    row: dict = {
+        "model": name,
+        "checkpoint": str(checkpoint),
+        "miou": [s["miou"] for s in scores],
+        "accuracy": [s["accuracy"] for s in scores],
+    }
+    if state is not None:
+        last = state["missions"][-1]
+        row["human_images"] = last["human_images"]
+        row["human_pixels"] = last["human_pixels"]
+        row["human_seconds"] = last["human_seconds"]
+    return row

@@ -1,0 +1,89 @@
+"""Deployment sequences: each deployment a campaign on its world that starts from the one
+before, the accuracy matrix scored after each, and a sequence killed between deployments
+resumes to the uninterrupted sequence's numbers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from semial.campaign import campaign_preset, with_overrides
+from semial.campaign.sequence import (
+    Deployment,
+    SequenceConfig,
+    deployment_config,
+    run_sequence,
+)
+from semial.config_io import ConfigError
+
+
+def two_worlds() -> SequenceConfig:
+    smoke = with_overrides(campaign_preset("smoke"), {"missions": 1, "threads": 1})
+    return SequenceConfig(
+        deployments=(Deployment("smoke"), Deployment("smoke-source")), campaign=smoke
+    )
+
+
+def test_a_deployment_is_the_campaign_on_its_world_from_the_model_before(tmp_path):
+    seq = two_worlds()
+    first = deployment_config(seq, 0)
+    assert (first.scene, first.evaluation.scene, first.pretrain.weights) == ("smoke", None, None)
+    start = tmp_path / "deployment_00" / "checkpoints" / "mission_00.pt"
+    second = deployment_config(seq, 1, start)
+    assert second.scene == "smoke-source" and second.pretrain.weights == str(start)
+    # everything else is the sequence's campaign
+    assert second.labelling == seq.campaign.labelling and second.seed == seq.campaign.seed
+    named = SequenceConfig(deployments=(Deployment("smoke", "smoke-source"),))
+    assert deployment_config(named, 0).evaluation.scene == "smoke-source"
+    assert SequenceConfig.from_dict(seq.to_dict()) == seq
+
+
+def test_bad_sequences_are_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ConfigError, match="deployments"):
+        SequenceConfig.from_dict({"deployments": []})
+    bad = SequenceConfig(deployments=(Deployment("smoke"), Deployment("nowhere")))
+    with pytest.raises(Exception, match="no scene recipe 'nowhere'"):
+        run_sequence(bad, tmp_path / "seq", progress=False)
+    assert not (tmp_path / "seq").exists()
+    with pytest.raises(ConfigError, match="holds no sequence"):
+        run_sequence(None, tmp_path / "seq", resume=True, progress=False)
+
+
+@pytest.mark.slow
+def test_a_sequence_scores_every_world_and_resumes_between_deployments(tmp_path, monkeypatch):
+    import semial.campaign.campaign as campaign_module
+
+    whole = run_sequence(two_worlds(), tmp_path / "whole", progress=False)
+    assert whole.scores.shape == (3, 2)
+    assert np.all((whole.scores > 0) & (whole.scores < 1))
+    data = json.loads((tmp_path / "whole" / "transfer.json").read_text())
+    assert data["worlds"] == ["smoke", "smoke-source"]
+    assert [r["model"] for r in data["rows"]] == ["pre-trained", "deployment 0", "deployment 1"]
+    # the matrix's diagonal is each deployment's own final test mIoU (same images, seed)
+    for i in range(2):
+        folder = tmp_path / "whole" / f"deployment_{i:02d}"
+        last = json.loads((folder / "state.json").read_text())["missions"][-1]
+        assert whole.scores[i + 1, i] == pytest.approx(last["miou"], abs=5e-6)  # rounded there
+        assert data["rows"][i + 1]["human_images"] == last["human_images"] > 0
+    stored = (tmp_path / "whole" / "deployment_01" / "config.toml").read_text()
+    assert "deployment_00/checkpoints/mission_00.pt" in stored  # carried from the one before
+    m = whole.measures
+    assert m.forgetting == pytest.approx((whole.scores[1, 0] - whole.scores[2, 0],))
+
+    # killed after the first deployment: the resume runs the second and ends the same
+    real = campaign_module.run_campaign
+
+    def killed_at_the_second(config, out, **kw):
+        if str(out).endswith("deployment_01"):
+            raise KeyboardInterrupt
+        return real(config, out, **kw)
+
+    monkeypatch.setattr(campaign_module, "run_campaign", killed_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(two_worlds(), tmp_path / "killed", progress=False)
+    monkeypatch.setattr(campaign_module, "run_campaign", real)
+    with pytest.raises(ConfigError, match="options differ"):
+        other = SequenceConfig(deployments=(Deployment("smoke"),), campaign=two_worlds().campaign)
+        run_sequence(other, tmp_path / "killed", resume=True, progress=False)
+    resumed = run_sequence(None, tmp_path / "killed", resume=True, progress=False)
+    np.testing.assert_array_equal(resumed.scores, whole.scores)
