@@ -38,11 +38,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.campaign import evaluate_model, mission_seed, retrain_config
+from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, with_overrides
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import training_set
 from semial.campaign.run_folder import RunFolder
+from semial.campaign.seeds import mission_seed
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
 from semial.model import load_checkpoint
@@ -121,7 +122,7 @@ def main() -> None:
         raise SystemExit(f"rebuilt {len(own)} training images, the run had {row['train_images']}")
     others = [RunFolder(p, RunFolder.stored_config(p)) for p in args.pool]
     data = pooled_training_set(own, run, others)
-    seeds = args.train_seed or [mission_seed(config, args.mission)]
+    seeds = args.train_seed or [mission_seed(config.seed, args.mission)]
     world = World(config)
     stored, m = run.config, run.config.mission
     base = stored.pretrain.checkpoint(

@@ -2,9 +2,11 @@
 images into a fresh map with the new model (the informed map prior), and evaluation on a
 held-out test area that is never flown.
 
-Same config and seed, same results, also across ``--resume``: every random draw of mission
-m comes from generators seeded by (seed, m), and the model and map a mission starts from
-are the ones written to the run folder by the mission before.
+Each mission is the same named steps (:class:`_Campaign`: ``fly``, ``label``, ``retrain``,
+``fuse_again``, ``record``). Same config and seed, same results, also across ``--resume``:
+every random draw comes from a stream of :mod:`semial.campaign.seeds` (mission m's from
+``[seed, m]``), and the model and map a mission starts from are the ones written to the
+run folder by the mission before.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from semial.campaign.clicks import Answers
 from semial.campaign.config import CampaignConfig
 from semial.campaign.frames import FrameStore
 from semial.campaign.labels import (
@@ -30,7 +33,8 @@ from semial.campaign.labels import (
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
 from semial.campaign.run_folder import RunFolder
-from semial.campaign.strategies import strategy_for
+from semial.campaign.seeds import CLICK_STREAM, WARMUP_STREAM, mission_seed, seed_stream
+from semial.campaign.strategies import Strategy, strategy_for
 from semial.campaign.world import TEST_SEED, World
 from semial.mapping import VoxelMap, load_map, save_map
 from semial.mapping.threads import torch_threads
@@ -39,7 +43,9 @@ from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
-from semial.training import MODEL_PRESETS, TrainConfig, train
+from semial.training import MODEL_PRESETS, LabelledSet, TrainConfig, train
+from semial.training.dataset import SOURCE_PSEUDO
+from semial.training.trainer import TrainResult
 from sim3d.camera import Intrinsics
 from sim3d.recipes import check_scene
 
@@ -52,10 +58,6 @@ __all__ = [
     "run_campaign",
     "scene_roles",
 ]
-
-CLICK_STREAM = 30_000
-"""Third entry of the seed of mission m's clicks (``[seed, m, CLICK_STREAM]``): the clicks
-draw from their own generator, so the other draws of a mission are those of ``semi``."""
 
 
 @dataclass(frozen=True)
@@ -98,12 +100,6 @@ def _planner(config: CampaignConfig, mission: int, world: World):
         m.altitude_m,
         m.altitude_choice,
     ).build(world.ctx)
-
-
-def mission_seed(config: CampaignConfig, mission: int) -> int:
-    """The seed of mission ``mission``'s MC dropout and re-training (batch order, dropout),
-    distinct per mission and campaign seed."""
-    return config.seed * 1000 + mission
 
 
 def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
@@ -231,6 +227,207 @@ def run_campaign(
     return CampaignResult(run.root, rows)
 
 
+@dataclass
+class _Campaign:
+    """What the steps of a mission share: the run, its world and model, and what the
+    missions so far have built (the map, the human labels, the rows)."""
+
+    run: RunFolder
+    world: World
+    store: FrameStore
+    strategy: Strategy
+    device: torch.device
+    base: Path
+    """The checkpoint every re-training starts from (``retraining.start = "pretrained"``)."""
+    model: ERFNet
+    vmap: VoxelMap
+    human: dict[str, np.ndarray]
+    rows: list[dict]
+    warm: dict
+    progress: bool
+    console: Console
+    on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None
+
+    @property
+    def config(self) -> CampaignConfig:
+        return self.run.config
+
+    def mission(self, m: int) -> dict:
+        """Mission ``m``: fly, label, re-train, re-fuse, evaluate, record; returns its row.
+        The mission stream's draws come in this order: the flight, the human labels, the
+        training set."""
+        t0 = time.perf_counter()
+        rng = seed_stream(self.config.seed, m)
+        log = self.fly(m, rng)
+        answers, clicks = self.label(m, log, rng)
+        train_data, result, train_time = self.retrain(m, log, answers, rng)
+        self.fuse_again(m, log)
+        return self.record(m, log, train_data, result, clicks, t0, train_time)
+
+    def fly(self, m: int, rng: np.random.Generator) -> MissionLog:
+        """Fly mission ``m`` under the budget, fusing every image into the map."""
+        config, world, vmap = self.config, self.world, self.vmap
+        perceive = Perception(_predictor(config, self.model), seed=mission_seed(config.seed, m))
+        with _bar(self.console) as bar:
+            task = bar.add_task(
+                f"mission {m}: flying ({config.planner})", total=config.mission.budget_s
+            )
+
+            def waypoint(lg: MissionLog) -> None:
+                bar.update(task, completed=lg.flight_time_s)
+                if self.on_waypoint is not None:
+                    self.on_waypoint(m, lg, vmap)
+
+            log = fly_mission(
+                m,
+                replace(world.ctx, map=vmap),
+                _planner(config, m, world),
+                world.renderer,
+                world.intrinsics,
+                perceive,
+                vmap,
+                self.store,
+                world.start,
+                config.mission.budget_s,
+                rng,
+                stream_interval_s=config.mission.stream_interval_s,
+                max_waypoints=config.mission.max_waypoints,
+                on_waypoint=waypoint,
+                capture_start=m == 0,  # later missions start where mission 0 did
+            )
+        self.console.log(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
+        return log
+
+    def label(
+        self, m: int, log: MissionLog, rng: np.random.Generator
+    ) -> tuple[Answers | None, int]:
+        """The human's labels of mission ``m``'s images and, for ``clicks``, the answered
+        map segments; returns the answers (or None) and the clicks so far."""
+        k = self.world.scene.classes.num_classes
+        new = label_by_human(self.store, log.frame_keys, self.strategy, k, rng)
+        self.human.update(new)
+        self.run.save_labels(m, new)
+        clicks = int(self.rows[-1].get("human_clicks", 0)) if self.rows else 0
+        with self.console.status(f"mission {m}: questions to the annotator"):
+            answers = self.strategy.answer_segments(
+                self.vmap,
+                self.store,
+                self.world.intrinsics,
+                seed_stream(self.config.seed, m, CLICK_STREAM),
+            )
+        if answers is not None:
+            self.run.save_arrays("clicks", m, **answers.to_arrays())
+            clicks += len(answers)
+            self.console.log(f"mission {m}: {len(answers)} segments answered")
+        return answers, clicks
+
+    def retrain(
+        self, m: int, log: MissionLog, answers: Answers | None, rng: np.random.Generator
+    ) -> tuple[LabelledSet, TrainResult, float]:
+        """Re-train on the strategy's training set, count the training data into the map
+        and save the model; returns the training set, the training result and its
+        seconds."""
+        config, world, vmap = self.config, self.world, self.vmap
+        train_data, train_keys = training_set(
+            self.store, self.human, vmap, self.strategy, world.intrinsics, rng
+        )
+        mission_keys = set(log.frame_keys)
+        add_training_counts(
+            vmap, self.store, [key for key in train_keys if key in mission_keys], world.intrinsics
+        )
+        if answers is not None:  # every answered voxel counts once more
+            vmap.add_train_counts(answers.voxel_ids, 1.0)
+        self.console.log(f"mission {m}: training on {len(train_data)} images")
+        classes = world.scene.classes
+        if config.retraining.start == "pretrained":
+            self.model = load_checkpoint(
+                self.base, num_classes=classes.num_classes, device=self.device
+            ).model
+        t_train = time.perf_counter()
+        result = train(
+            self.model,
+            train_data,
+            world.validation,
+            retrain_config(config, mission_seed(config.seed, m)),
+            progress=self.progress,
+        )
+        train_time = time.perf_counter() - t_train
+        save_checkpoint(
+            self.run.path("checkpoints", m, ".pt"),
+            self.model,
+            class_names=classes.names,
+            preset=config.model,
+            metadata={"train": result.to_dict()},
+        )
+        return train_data, result, train_time
+
+    def fuse_again(self, m: int, log: MissionLog) -> None:
+        """Rebuild the map from every stored image with the new model (the informed
+        prior of the next mission) and save it with the mission's path."""
+        with _bar(self.console) as bar:
+            _fuse_again(
+                self.vmap,
+                self.store,
+                Perception(
+                    _predictor(self.config, self.model), seed=mission_seed(self.config.seed, m)
+                ),
+                self.world.intrinsics,
+                bar,
+            )
+        save_map(self.vmap, self.run.path("maps", m, ".npz"))
+        self.run.save_arrays("paths", m, path=log.path_array(), waypoints=np.array(log.waypoints))
+
+    def record(
+        self,
+        m: int,
+        log: MissionLog,
+        train_data: LabelledSet,
+        result: TrainResult,
+        clicks: int,
+        t0: float,
+        train_time: float,
+    ) -> dict:
+        """Score the model on the test images and commit mission ``m``'s row."""
+        config = self.config
+        with self.console.status(
+            f"mission {m}: evaluating on {len(self.world.test_rgb)} test images"
+        ):
+            scores = evaluate_model(config, self.world, self.model)
+        labelled = self.strategy.labelled_pixels(train_data, self.human)
+        human_images = sum(1 for n in labelled if n) + self.warm["images"]
+        human_pixels = sum(labelled) + self.warm["pixels"]
+        row = {
+            "mission": m,
+            "planner": config.planner,
+            "strategy": self.strategy.name,
+            "seed": config.seed,
+            "human_images": human_images,
+            "human_pixels": human_pixels,
+            "pseudo_pixels": int(sum(s.count(SOURCE_PSEUDO) for s in train_data)),
+            "train_images": len(train_data),
+            "train_steps": result.steps,
+            "miou": round(scores["miou"], 5),
+            "accuracy": round(scores["accuracy"], 5),
+            "ece": round(scores["ece"], 5),
+            "flight_time_s": round(log.flight_time_s, 2),
+            "wall_time_s": round(time.perf_counter() - t0, 2),
+            "train_time_s": round(train_time, 2),
+            "images": log.num_images,
+            "iou": [round(v, 5) if v == v else None for v in scores["iou"]],
+            "human_clicks": clicks,
+            "human_seconds": round(
+                human_seconds(config.labelling, human_images, human_pixels, clicks), 1
+            ),
+        }
+        self.run.commit_mission(row)
+        self.rows.append(row)
+        self.console.log(
+            f"mission {m}: mIoU {row['miou']:.3f}, accuracy {row['accuracy']:.3f}, "
+            f"{row['human_images']} human images / {row['human_pixels']} px"
+        )
+        return row
+
+
 def _run(
     run: RunFolder,
     device: torch.device,
@@ -238,6 +435,22 @@ def _run(
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None,
     console: Console,
 ) -> list[dict]:
+    loop = _start(run, device, progress, on_waypoint, console)
+    for m in range(run.completed, run.config.missions):
+        loop.mission(m)
+    return loop.rows
+
+
+def _start(
+    run: RunFolder,
+    device: torch.device,
+    progress: bool,
+    on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None,
+    console: Console,
+) -> _Campaign:
+    """The campaign's world and the model and map its next mission starts from: after the
+    pre-trained model's baseline for a new run, read back from the run folder for a
+    resumed one."""
     config = run.config
     for line in scene_roles(config):  # once the run folder is open: no error follows it
         console.log(line)
@@ -261,10 +474,9 @@ def _run(
     run.record_session(environment(device))
     if "mixes" not in run.state():
         run.set_state("mixes", world.mixes())
-    size = config.mission.image_size
     pretrained = config.pretrain.checkpoint(
         config.model,
-        size,
+        config.mission.image_size,
         config.mission.fov_deg,
         progress=progress,
         device=device,
@@ -285,130 +497,23 @@ def _run(
         vmap = world.empty_map(config)
     else:
         console.log(f"resuming after mission {done - 1}")
-    warm = run.state().get("warmup_cost", {"images": 0, "pixels": 0})
-    # Re-training starts from the pre-trained model (``self``: the warmed-up one).
-    base = run.root / "checkpoints" / "warmup.pt" if strategy.warms_up else pretrained
-
-    rows = list(run.state()["missions"])
-    for m in range(done, config.missions):
-        t0 = time.perf_counter()
-        rng = np.random.default_rng([config.seed, m])
-        ctx = replace(world.ctx, map=vmap)
-        perceive = Perception(_predictor(config, model), seed=mission_seed(config, m))
-        with _bar(console) as bar:
-            task = bar.add_task(
-                f"mission {m}: flying ({config.planner})", total=config.mission.budget_s
-            )
-
-            def waypoint(lg: MissionLog, m: int = m, bar=bar, task=task) -> None:
-                bar.update(task, completed=lg.flight_time_s)
-                if on_waypoint is not None:
-                    on_waypoint(m, lg, vmap)
-
-            log = fly_mission(
-                m,
-                ctx,
-                _planner(config, m, world),
-                world.renderer,
-                world.intrinsics,
-                perceive,
-                vmap,
-                store,
-                world.start,
-                config.mission.budget_s,
-                rng,
-                stream_interval_s=config.mission.stream_interval_s,
-                max_waypoints=config.mission.max_waypoints,
-                on_waypoint=waypoint,
-                capture_start=m == 0,  # later missions start where mission 0 did
-            )
-        console.log(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
-        new = label_by_human(store, log.frame_keys, strategy, k, rng)
-        human.update(new)
-        run.save_labels(m, new)
-        clicks = int(rows[-1].get("human_clicks", 0)) if rows else 0
-        with console.status(f"mission {m}: questions to the annotator"):
-            answers = strategy.answer_segments(
-                vmap, store, world.intrinsics, np.random.default_rng([config.seed, m, CLICK_STREAM])
-            )
-        if answers is not None:
-            run.save_arrays("clicks", m, **answers.to_arrays())
-            clicks += len(answers)
-            console.log(f"mission {m}: {len(answers)} segments answered")
-
-        train_data, train_keys = training_set(store, human, vmap, strategy, world.intrinsics, rng)
-        mission_keys = set(log.frame_keys)
-        add_training_counts(
-            vmap, store, [key for key in train_keys if key in mission_keys], world.intrinsics
-        )
-        if answers is not None:  # every answered voxel counts once more
-            vmap.add_train_counts(answers.voxel_ids, 1.0)
-        console.log(f"mission {m}: training on {len(train_data)} images")
-        if config.retraining.start == "pretrained":
-            model = load_checkpoint(base, num_classes=k, device=device).model
-        t_train = time.perf_counter()
-        result = train(
-            model,
-            train_data,
-            world.validation,
-            retrain_config(config, mission_seed(config, m)),
-            progress=progress,
-        )
-        train_time = time.perf_counter() - t_train
-        save_checkpoint(
-            run.path("checkpoints", m, ".pt"),
-            model,
-            class_names=classes.names,
-            preset=config.model,
-            metadata={"train": result.to_dict()},
-        )
-
-        with _bar(console) as bar:
-            _fuse_again(
-                vmap,
-                store,
-                Perception(_predictor(config, model), seed=mission_seed(config, m)),
-                world.intrinsics,
-                bar,
-            )
-        save_map(vmap, run.path("maps", m, ".npz"))
-        run.save_arrays("paths", m, path=log.path_array(), waypoints=np.array(log.waypoints))
-
-        with console.status(f"mission {m}: evaluating on {len(world.test_rgb)} test images"):
-            scores = evaluate_model(config, world, model)
-        labelled = strategy.labelled_pixels(train_data, human)
-        human_images = sum(1 for n in labelled if n) + warm["images"]
-        human_pixels = sum(labelled) + warm["pixels"]
-        row = {
-            "mission": m,
-            "planner": config.planner,
-            "strategy": strategy.name,
-            "seed": config.seed,
-            "human_images": human_images,
-            "human_pixels": human_pixels,
-            "pseudo_pixels": int(sum(s.count(2) for s in train_data)),
-            "train_images": len(train_data),
-            "train_steps": result.steps,
-            "miou": round(scores["miou"], 5),
-            "accuracy": round(scores["accuracy"], 5),
-            "ece": round(scores["ece"], 5),
-            "flight_time_s": round(log.flight_time_s, 2),
-            "wall_time_s": round(time.perf_counter() - t0, 2),
-            "train_time_s": round(train_time, 2),
-            "images": log.num_images,
-            "iou": [round(v, 5) if v == v else None for v in scores["iou"]],
-            "human_clicks": clicks,
-            "human_seconds": round(
-                human_seconds(config.labelling, human_images, human_pixels, clicks), 1
-            ),
-        }
-        run.commit_mission(row)
-        rows.append(row)
-        console.log(
-            f"mission {m}: mIoU {row['miou']:.3f}, accuracy {row['accuracy']:.3f}, "
-            f"{row['human_images']} human images / {row['human_pixels']} px"
-        )
-    return rows
+    return _Campaign(
+        run=run,
+        world=world,
+        store=store,
+        strategy=strategy,
+        device=device,
+        # Re-training starts from the pre-trained model (``self``: the warmed-up one).
+        base=run.root / "checkpoints" / "warmup.pt" if strategy.warms_up else pretrained,
+        model=model,
+        vmap=vmap,
+        human=human,
+        rows=list(run.state()["missions"]),
+        warm=run.state().get("warmup_cost", {"images": 0, "pixels": 0}),
+        progress=progress,
+        console=console,
+        on_waypoint=on_waypoint,
+    )
 
 
 def _self_warmup(
@@ -417,7 +522,7 @@ def _self_warmup(
     """``self`` strategy: adapt the pre-trained model on a few dense human-labelled images
     of the flown area before the first mission (the reference's small in-domain set),
     validated and stopped like every re-training."""
-    rng = np.random.default_rng([config.seed, 10_000])
+    rng = seed_stream(config.seed, WARMUP_STREAM)
     n = config.labelling.self_warmup_images
     alt = config.mission.altitude_m
     poses = random_poses(world.area, n, (alt, alt), rng, random_yaw=False)

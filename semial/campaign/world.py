@@ -24,6 +24,7 @@ import numpy as np
 
 from semial.campaign.config import CampaignConfig
 from semial.campaign.protocol import start_position
+from semial.campaign.seeds import VALIDATION_STREAM, seed_stream
 from semial.mapping import VoxelMap
 from semial.planning import PlanningContext
 from semial.pretrain import random_poses, render_labelled_set
@@ -45,9 +46,6 @@ __all__ = [
 
 TEST_SEED = 20_240_101
 """Seed of the test poses: the same test images for every run seed and planner."""
-
-VALIDATION_STREAM = 20_000
-"""Second entry of the validation poses' seed (``[seed, VALIDATION_STREAM]``)."""
 
 
 def class_mix(labels: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
@@ -80,7 +78,7 @@ class World:
         self.start = start_position(m.starts, config.seed, self.area.size_m, m.altitude_m)
         half = m.altitude_m * math.tan(math.radians(m.fov_deg) / 2)
         self.test_rgb, self.test_labels = _test_images(config, self.test_area, self.intrinsics)
-        rng = np.random.default_rng([config.seed, VALIDATION_STREAM])
+        rng = seed_stream(config.seed, VALIDATION_STREAM)
         views = stratified_views if config.validation_layout == "stratified" else nadir_views
         poses = views(self.area, config.validation_images, m.altitude_m, half, rng, False)
         self.validation: LabelledSet = render_labelled_set(

@@ -1,0 +1,43 @@
+"""Every random draw of a campaign comes from one of these streams, each seeded by the run's
+seed and the stream's own numbers, so a mission's draws do not depend on what ran before it
+(a resumed run draws what an uninterrupted one does) and a new stream changes no old one.
+
+==================================  ==========================================
+stream                              seed
+==================================  ==========================================
+mission m (flight, labels, pseudo)  ``[seed, m]``
+mission m's clicks                  ``[seed, m, CLICK_STREAM]``
+``self``'s warm-up images           ``[seed, WARMUP_STREAM]``
+validation views                    ``[seed, VALIDATION_STREAM]``
+MC dropout and re-training (torch)  :func:`mission_seed` (one integer)
+==================================  ==========================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "CLICK_STREAM",
+    "VALIDATION_STREAM",
+    "WARMUP_STREAM",
+    "mission_seed",
+    "seed_stream",
+]
+
+WARMUP_STREAM = 10_000
+VALIDATION_STREAM = 20_000
+CLICK_STREAM = 30_000
+"""The clicks draw from their own generator, so the other draws of a mission are those of
+``semi``."""
+
+
+def seed_stream(seed: int, *stream: int) -> np.random.Generator:
+    """The generator of stream ``stream`` of the run of seed ``seed``."""
+    return np.random.default_rng([seed, *stream])
+
+
+def mission_seed(seed: int, mission: int) -> int:
+    """The torch seed of mission ``mission``'s MC dropout and re-training (batch order,
+    dropout), distinct per mission and run seed."""
+    return seed * 1000 + mission
