@@ -36,6 +36,7 @@ from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import CLICK_STREAM, WARMUP_STREAM, mission_seed, seed_stream
 from semial.campaign.strategies import Strategy, strategy_for
 from semial.campaign.world import TEST_SEED, World
+from semial.config_io import ConfigError
 from semial.mapping import VoxelMap, load_map, save_map
 from semial.mapping.threads import torch_threads
 from semial.metrics import score
@@ -43,7 +44,7 @@ from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
-from semial.training import MODEL_PRESETS, LabelledSet, TrainConfig, train
+from semial.training import MODEL_PRESETS, LabelledSet, Sample, TrainConfig, train
 from semial.training.dataset import SOURCE_PSEUDO
 from semial.training.trainer import TrainResult
 from sim3d.camera import Intrinsics
@@ -244,6 +245,8 @@ class _Campaign:
     human: dict[str, np.ndarray]
     rows: list[dict]
     warm: dict
+    replay: list[Sample]
+    """Earlier images joining every re-training (``retraining.replay``)."""
     progress: bool
     console: Console
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None
@@ -346,7 +349,7 @@ class _Campaign:
         t_train = time.perf_counter()
         result = train(
             self.model,
-            train_data,
+            LabelledSet([*train_data, *self.replay]) if self.replay else train_data,
             world.validation,
             retrain_config(config, mission_seed(config.seed, m)),
             progress=self.progress,
@@ -359,6 +362,14 @@ class _Campaign:
             preset=config.model,
             metadata={"train": result.to_dict()},
         )
+        if config.retraining.keep_training_set and m == config.missions - 1:
+            self.run.save_arrays(
+                "training",
+                m,
+                rgb=np.stack([s.rgb for s in train_data]),
+                labels=np.stack([s.labels for s in train_data]),
+                source=np.stack([s.source for s in train_data]),
+            )
         return train_data, result, train_time
 
     def fuse_again(self, m: int, log: MissionLog) -> None:
@@ -510,10 +521,29 @@ def _start(
         human=human,
         rows=list(run.state()["missions"]),
         warm=run.state().get("warmup_cost", {"images": 0, "pixels": 0}),
+        replay=_replay(config),
         progress=progress,
         console=console,
         on_waypoint=on_waypoint,
     )
+
+
+def _replay(config: CampaignConfig) -> list[Sample]:
+    """The images of ``retraining.replay`` (none without it); a buffer of images of another
+    size than the mission camera's is refused."""
+    from semial.campaign.memory import load_buffer
+
+    if config.retraining.replay is None:
+        return []
+    samples, _ = load_buffer(config.retraining.replay)
+    size = config.mission.image_size
+    if samples and samples[0].rgb.shape[:2] != (size, size):
+        raise ConfigError(
+            f"retraining.replay: {config.retraining.replay} holds "
+            f"{samples[0].rgb.shape[1]} x {samples[0].rgb.shape[0]} px images; the mission "
+            f"camera takes {size} x {size}"
+        )
+    return samples
 
 
 def _self_warmup(

@@ -235,6 +235,14 @@ class RetrainingConfig:
     frozen_blocks: Annotated[int, Field(ge=0, le=16)] = 0
     """Keep the first this many of the encoder's 16 blocks at their pre-trained weights;
     0: everything is re-trained (the reference)."""
+    replay: str | None = None
+    """Earlier images to replay: a buffer file (.npz, written by a deployment sequence's
+    memory, :mod:`semial.campaign.memory`) whose images join, with their human and pseudo
+    labels, the training set of every re-training. They cost no new labels and are not
+    counted in the run's label figures or ``train_images``; None: no replay."""
+    keep_training_set: bool = False
+    """Save the last mission's training set as ``training/mission_NN.npz`` (images, labels,
+    label sources): what a sequence's memory chooses from."""
 
     def __post_init__(self) -> None:
         if self.validate_every > self.steps:

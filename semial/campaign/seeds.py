@@ -9,6 +9,7 @@ mission m (flight, labels, pseudo)  ``[seed, m]``
 mission m's clicks                  ``[seed, m, CLICK_STREAM]``
 ``self``'s warm-up images           ``[seed, WARMUP_STREAM]``
 validation views                    ``[seed, VALIDATION_STREAM]``
+a sequence's memory, deployment i   ``[seed, MEMORY_STREAM, i]``
 MC dropout and re-training (torch)  :func:`mission_seed` (one integer)
 ==================================  ==========================================
 """
@@ -19,6 +20,7 @@ import numpy as np
 
 __all__ = [
     "CLICK_STREAM",
+    "MEMORY_STREAM",
     "VALIDATION_STREAM",
     "WARMUP_STREAM",
     "mission_seed",
@@ -30,6 +32,7 @@ VALIDATION_STREAM = 20_000
 CLICK_STREAM = 30_000
 """The clicks draw from their own generator, so the other draws of a mission are those of
 ``semi``."""
+MEMORY_STREAM = 40_000
 
 
 def seed_stream(seed: int, *stream: int) -> np.random.Generator:

@@ -5,16 +5,19 @@ from each deployment to the next, scored after each on every world of the sequen
 Each deployment is an ordinary campaign (the sequence's ``campaign`` config, with the
 deployment's scene and test scene) in its own run folder ``OUT/deployment_NN``; from the
 second on, it starts from the previous deployment's final model (``pretrain.weights``), and
-``retraining.start = "pretrained"`` re-trains from that start after each mission. No earlier
-world's images are replayed: the memory strategy is "none" (fine-tuning on the new world
-only), the baseline every replay strategy is to be measured against.
+``retraining.start = "pretrained"`` re-trains from that start after each mission. What it
+keeps of earlier worlds is the sequence's ``memory`` (:mod:`semial.campaign.memory`): after
+each deployment the memory is offered the deployment's last training set, and its buffer
+(``OUT/memory_NN.npz``) joins every re-training of the next deployment
+(``retraining.replay``); ``none`` keeps nothing (fine-tuning on the new world only).
 
 ::
 
     OUT/sequence.toml          the sequence's config (what decides its results)
     OUT/deployment_00/ ...     one run folder per deployment (resumable as any run)
+    OUT/memory_NN.npz          the replay buffer after deployment NN (not for ``none``)
     OUT/transfer.json          the accuracy matrix, row by row as the models are scored,
-                               with each deployment's human labels
+                               with each deployment's human labels and its memory's size
 
 A killed sequence resumes where it stopped (``resume``): finished deployments are skipped,
 the unfinished one resumes at its last completed mission, rows already scored are kept.
@@ -29,7 +32,7 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic.dataclasses import dataclass as config_dataclass
 
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
@@ -69,6 +72,20 @@ class SequenceConfig:
     campaign: CampaignConfig = field(default_factory=lambda: campaign_preset("quick"))
     """The campaign of every deployment (planner, strategy, missions, model...); its
     ``scene`` and ``evaluation.scene`` are replaced by each deployment's."""
+    memory: str = "none"
+    """What is kept of earlier worlds: ``none``, ``full`` or ``reservoir``
+    (:data:`semial.campaign.memory.MEMORY_TYPES`)."""
+    buffer_size: Annotated[int, Field(ge=1)] = 64
+    """Images a bounded memory (``reservoir``) keeps."""
+
+    @field_validator("memory")
+    @classmethod
+    def _known_memory(cls, value: str) -> str:
+        from semial.campaign.memory import MEMORY_TYPES
+
+        if value not in MEMORY_TYPES:
+            raise ValueError(f"unknown memory {value!r}; choose one of {', '.join(MEMORY_TYPES)}")
+        return value
 
     def to_dict(self) -> dict:
         return to_plain(self)
@@ -98,16 +115,18 @@ class SequenceResult:
 def parse_sequence(data: dict, where: str = "sequence file") -> SequenceConfig:
     """A sequence from a sequence file's data: ``preset`` (the campaign preset of every
     deployment, default ``quick``), ``[set]`` (overrides of it, any config key, dotted or
-    nested) and ``[[deployments]]`` (``scene``, optional ``test_scene``)."""
+    nested), ``[[deployments]]`` (``scene``, optional ``test_scene``), ``memory`` and
+    ``buffer_size``."""
     from semial.campaign.config import merge_overrides
 
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be a table, got {data!r}")
-    unknown = sorted(set(data) - {"preset", "set", "deployments"})
+    keys = ("preset", "set", "deployments", "memory", "buffer_size")
+    unknown = sorted(set(data) - set(keys))
     if unknown:
         raise ConfigError(
             f"unknown key(s) {', '.join(unknown)} in {where}; the keys that exist are: "
-            "preset, set, deployments"
+            f"{', '.join(keys)}"
         )
     preset = data.get("preset", "quick")
     if not isinstance(preset, str):
@@ -125,20 +144,54 @@ def parse_sequence(data: dict, where: str = "sequence file") -> SequenceConfig:
     deployments = data.get("deployments")
     if not isinstance(deployments, list) or not deployments:
         raise ConfigError(f"{where}: name the worlds as [[deployments]] tables (scene = ...)")
-    return from_plain(SequenceConfig, {"deployments": deployments, "campaign": campaign.to_dict()})
+    rest = {k: data[k] for k in ("memory", "buffer_size") if k in data}
+    return from_plain(
+        SequenceConfig, {"deployments": deployments, "campaign": campaign.to_dict(), **rest}
+    )
 
 
 def deployment_config(
-    sequence: SequenceConfig, index: int, start: Path | None = None
+    sequence: SequenceConfig,
+    index: int,
+    start: Path | None = None,
+    replay: Path | None = None,
 ) -> CampaignConfig:
     """The campaign config of deployment ``index``: the sequence's campaign on its world,
     started from checkpoint ``start`` (the previous deployment's final model; None: the
-    campaign's own pre-training)."""
+    campaign's own pre-training), replaying buffer ``replay`` (None: nothing)."""
     d = sequence.deployments[index]
     overrides: dict = {"scene": d.scene, "evaluation": {"scene": d.test_scene or "none"}}
     if start is not None:
         overrides["pretrain"] = {"weights": str(start)}
+    if sequence.memory != "none":
+        overrides["retraining"] = {"keep_training_set": True}
+        if replay is not None:
+            overrides["retraining"]["replay"] = str(replay)
     return with_overrides(sequence.campaign, overrides)
+
+
+def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) -> Path:
+    """The buffer after deployment ``index`` (``OUT/memory_NN.npz``, written once): the one
+    before it, offered the deployment's last training set."""
+    from semial.campaign.memory import load_buffer, memory_for, save_buffer
+    from semial.campaign.run_folder import read_arrays
+    from semial.campaign.seeds import MEMORY_STREAM, seed_stream
+    from semial.training import LabelledSet, Sample
+
+    path = root / f"memory_{index:02d}.npz"
+    if path.is_file():
+        return path
+    memory = memory_for(sequence.memory, sequence.buffer_size)
+    if index > 0:
+        memory.buffer, memory.seen = load_buffer(root / f"memory_{index - 1:02d}.npz")
+    last = sequence.campaign.missions - 1
+    kept = read_arrays(folder / "training" / f"mission_{last:02d}.npz")
+    new = LabelledSet(
+        Sample(*arrays) for arrays in zip(kept["rgb"], kept["labels"], kept["source"], strict=True)
+    )
+    memory.update(new, seed_stream(sequence.campaign.seed, MEMORY_STREAM, index))
+    save_buffer(path, memory)
+    return path
 
 
 def _folder(root: Path, index: int) -> Path:
@@ -218,9 +271,10 @@ def run_sequence(
         tests = [held_out_images(c) for c in worlds]
         rows = _read_rows(root)
         start: Path | None = None
+        replay: Path | None = None
         for i in range(len(worlds)):
             folder = _folder(root, i)
-            cfg = deployment_config(sequence, i, start)
+            cfg = deployment_config(sequence, i, start, replay)
             if _missions_done(folder) < cfg.missions:
                 exists = (folder / "config.toml").is_file()
                 run_campaign(
@@ -243,13 +297,26 @@ def run_sequence(
                 rows.append(_score_row(stored, first, tests, where, "pre-trained", None))
                 _write_rows(root, rows, names)
             final = RunFolder.checkpoint_path(folder, cfg.missions - 1)
+            remembered = None
+            if sequence.memory != "none":
+                remembered = _remember(sequence, root, i, folder)
             if len(rows) < i + 2:
                 state = json.loads((folder / "state.json").read_text())
-                rows.append(_score_row(stored, final, tests, where, f"deployment {i}", state))
+                row = _score_row(stored, final, tests, where, f"deployment {i}", state)
+                row["replayed_images"] = _images_in(replay)
+                row["memory_images"] = _images_in(remembered)
+                row["memory_bytes"] = remembered.stat().st_size if remembered else 0
+                rows.append(row)
                 _write_rows(root, rows, names)
-            start = final
+            start, replay = final, remembered
     scores = np.array([r["miou"] for r in rows], dtype=np.float64)
     return SequenceResult(root, scores, transfer_measures(scores))
+
+
+def _images_in(buffer: Path | None) -> int:
+    from semial.campaign.memory import load_buffer
+
+    return 0 if buffer is None else len(load_buffer(buffer)[0])
 
 
 def _score_row(

@@ -3,6 +3,7 @@ before, the accuracy matrix scored after each, and a sequence killed between dep
 resumes to the uninterrupted sequence's numbers."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -36,11 +37,21 @@ def test_a_deployment_is_the_campaign_on_its_world_from_the_model_before(tmp_pat
     named = SequenceConfig(deployments=(Deployment("smoke", "smoke-source"),))
     assert deployment_config(named, 0).evaluation.scene == "smoke-source"
     assert SequenceConfig.from_dict(seq.to_dict()) == seq
+    # without a memory nothing is kept or replayed; with one, the last training set is kept
+    # and the buffer before a deployment joins its re-trainings
+    assert not second.retraining.keep_training_set and second.retraining.replay is None
+    kept = replace(seq, memory="reservoir", buffer_size=8)
+    buffer = tmp_path / "memory_00.npz"
+    second = deployment_config(kept, 1, start, buffer)
+    assert second.retraining.keep_training_set and second.retraining.replay == str(buffer)
+    assert deployment_config(kept, 0).retraining.replay is None
 
 
 def test_bad_sequences_are_refused_before_anything_is_written(tmp_path):
     with pytest.raises(ConfigError, match="deployments"):
         SequenceConfig.from_dict({"deployments": []})
+    with pytest.raises(ConfigError, match="unknown memory 'lifelong'; choose one of none"):
+        SequenceConfig.from_dict({"deployments": [{"scene": "smoke"}], "memory": "lifelong"})
     bad = SequenceConfig(deployments=(Deployment("smoke"), Deployment("nowhere")))
     with pytest.raises(Exception, match="no scene recipe 'nowhere'"):
         run_sequence(bad, tmp_path / "seq", progress=False)
@@ -87,3 +98,27 @@ def test_a_sequence_scores_every_world_and_resumes_between_deployments(tmp_path,
         run_sequence(other, tmp_path / "killed", resume=True, progress=False)
     resumed = run_sequence(None, tmp_path / "killed", resume=True, progress=False)
     np.testing.assert_array_equal(resumed.scores, whole.scores)
+
+
+@pytest.mark.slow
+def test_a_reservoir_keeps_its_size_and_its_images_join_the_next_deployment(tmp_path):
+    plain = run_sequence(two_worlds(), tmp_path / "none", progress=False)
+    seq = replace(two_worlds(), memory="reservoir", buffer_size=3)
+    kept = run_sequence(seq, tmp_path / "reservoir", progress=False)
+    data = json.loads((tmp_path / "reservoir" / "transfer.json").read_text())
+    first, second = data["rows"][1], data["rows"][2]
+    assert (first["replayed_images"], first["memory_images"]) == (0, 3)
+    assert (second["replayed_images"], second["memory_images"]) == (3, 3)
+    assert first["memory_bytes"] == (tmp_path / "reservoir" / "memory_00.npz").stat().st_size
+    stored = (tmp_path / "reservoir" / "deployment_01" / "config.toml").read_text()
+    assert "memory_00.npz" in stored
+    # the first deployment replays nothing: its numbers are those without a memory; the
+    # second trains on its own images and three of the first world's
+    np.testing.assert_array_equal(kept.scores[:2], plain.scores[:2])
+    rows = [
+        json.loads((tmp_path / name / "deployment_01" / "state.json").read_text())["missions"]
+        for name in ("none", "reservoir")
+    ]
+    assert rows[0][0]["train_images"] == rows[1][0]["train_images"]  # replay not counted
+    assert rows[0][0]["human_images"] == rows[1][0]["human_images"]
+    assert not np.array_equal(kept.scores[2], plain.scores[2])

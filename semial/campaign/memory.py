@@ -1,0 +1,133 @@
+"""Memory strategies of a deployment sequence: which earlier images, with their human and
+pseudo labels, a robot keeps and replays in the re-trainings of later deployments (issue
+31). Each is a small class; ``MEMORY_TYPES`` names them.
+
+After each deployment the strategy updates the buffer from the deployment's last training
+set (every image it was trained on, with the labels it was trained with); the next
+deployment adds the buffer's images to each of its re-trainings. The buffer is what has to
+be stored between deployments, and what every later re-training pays for in compute:
+
+* ``none``: keeps nothing (fine-tuning on the new world only);
+* ``full``: keeps everything (experience replay as the paper's cited method: storage and
+  compute grow with every deployment);
+* ``reservoir``: a uniform sample of fixed size over every image seen so far (reservoir
+  sampling, Vitter's algorithm R), so each earlier deployment is represented in proportion
+  to its images, at a constant cost.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from semial.training import LabelledSet, Sample
+
+__all__ = [
+    "MEMORY_TYPES",
+    "FullReplay",
+    "Memory",
+    "NoMemory",
+    "ReservoirReplay",
+    "load_buffer",
+    "memory_for",
+    "save_buffer",
+]
+
+
+@dataclass
+class Memory:
+    """The buffer of a sequence and how it is updated. ``seen`` counts every image offered
+    to it so far (what reservoir sampling needs)."""
+
+    name: ClassVar[str] = "base"
+    buffer: list[Sample]
+    seen: int = 0
+
+    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
+        """Offer a deployment's training images to the buffer."""
+        raise NotImplementedError
+
+
+class NoMemory(Memory):
+    name = "none"
+
+    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
+        self.seen += len(new)
+
+
+class FullReplay(Memory):
+    name = "full"
+
+    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
+        self.buffer.extend(new)
+        self.seen += len(new)
+
+
+@dataclass
+class ReservoirReplay(Memory):
+    """A uniform sample of ``size`` images of all seen so far: the i-th image offered
+    (0-based) replaces a random slot with probability ``size / (i + 1)`` once the buffer is
+    full."""
+
+    name = "reservoir"
+    size: int = 64
+
+    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
+        for sample in new:
+            if len(self.buffer) < self.size:
+                self.buffer.append(sample)
+            else:
+                slot = int(rng.integers(0, self.seen + 1))
+                if slot < self.size:
+                    self.buffer[slot] = sample
+            self.seen += 1
+
+
+MEMORY_TYPES: dict[str, type[Memory]] = {m.name: m for m in (NoMemory, FullReplay, ReservoirReplay)}
+"""Memory strategies by name."""
+
+
+def memory_for(name: str, size: int) -> Memory:
+    """An empty memory of strategy ``name`` (``size``: the bounded buffers' images)."""
+    if name not in MEMORY_TYPES:
+        raise ValueError(f"unknown memory {name!r}; choose one of {', '.join(MEMORY_TYPES)}")
+    if name == "reservoir":
+        return ReservoirReplay(buffer=[], size=size)
+    return MEMORY_TYPES[name](buffer=[])
+
+
+def save_buffer(path: str | os.PathLike, memory: Memory) -> None:
+    """Write the buffer (images, labels, label sources; depth is not kept) and ``seen``
+    atomically as one .npz."""
+    from sim3d.files import write_atomic
+
+    if memory.buffer:
+        rgb = np.stack([s.rgb for s in memory.buffer])
+        labels = np.stack([s.labels for s in memory.buffer])
+        source = np.stack([s.source for s in memory.buffer])
+    else:
+        rgb = np.zeros((0, 1, 1, 3), np.uint8)
+        labels = source = np.zeros((0, 1, 1), np.uint8)
+    write_atomic(
+        path,
+        lambda f: np.savez_compressed(
+            f, rgb=rgb, labels=labels, source=source, seen=np.int64(memory.seen)
+        ),
+    )
+
+
+def load_buffer(path: str | os.PathLike) -> tuple[list[Sample], int]:
+    """The buffer's samples and ``seen`` count, as :func:`save_buffer` wrote them (a
+    damaged file is an error naming it)."""
+    from semial.campaign.run_folder import read_arrays
+
+    data = read_arrays(Path(path))
+    samples = [
+        Sample(rgb, labels, source)
+        for rgb, labels, source in zip(data["rgb"], data["labels"], data["source"], strict=True)
+    ]
+    return samples, int(data["seen"])
