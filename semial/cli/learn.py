@@ -190,17 +190,25 @@ def _first_line(doc: str | None) -> str:
 
 
 def report(
-    runs: Annotated[list[Path], typer.Argument(help="Run folders.")],
+    runs: Annotated[list[Path], typer.Argument(help="Run folders, or sequence folders.")],
     out: Annotated[Path, typer.Option(help="Folder for the figures and report.md.")],
     force: Annotated[
         bool,
         typer.Option(help="Replace the report in an existing report folder (other files stay)."),
     ] = False,
 ) -> None:
-    """Learning curves, flown paths and a markdown table of one or more runs."""
+    """Learning curves, flown paths and a markdown table of one or more runs; of deployment
+    sequences (semial sequence), their accuracy matrices and transfer measures."""
     from semial.campaign.report import write_report
+    from semial.campaign.sequence_report import is_sequence_folder, write_sequence_report
 
-    path = write_report(runs, out, force=force)
+    sequences = [is_sequence_folder(r) for r in runs]
+    if any(sequences) and not all(sequences):
+        raise typer.BadParameter("give run folders or sequence folders, not both")
+    if all(sequences):
+        path = write_sequence_report(runs, out, force=force)
+    else:
+        path = write_report(runs, out, force=force)
     typer.echo(f"wrote {path}")
 
 

@@ -36,3 +36,18 @@ def test_bad_sequence_files_are_one_line_and_write_nothing(tmp_path):
         assert not out.exists()
     usage = semial_cli("sequence", "--out", out)  # a usage error, as typer prints them
     assert usage.exit_code == 2 and "give the sequence file" in usage.output
+
+
+def test_report_draws_sequences_and_refuses_a_mix(tmp_path):
+    from tests.semial.campaign.test_sequence_report import make_sequence
+
+    seq = make_sequence(tmp_path / "a", 0, [[0.2, 0.1], [0.6, 0.2], [0.4, 0.7]])
+    result = semial_cli("report", seq, "--out", tmp_path / "report")
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "report" / "transfer_report.md").is_file()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text("")
+    mixed = semial_cli("report", seq, run, "--out", tmp_path / "mixed")
+    assert mixed.exit_code == 2 and "not both" in mixed.output
+    assert not (tmp_path / "mixed").exists()
