@@ -55,6 +55,7 @@ __all__ = [
     "environment",
     "evaluate_images",
     "evaluate_model",
+    "image_uncertainty",
     "retrain_config",
     "run_campaign",
     "scene_roles",
@@ -88,6 +89,12 @@ def evaluate_images(
     probs = _predictor(config, model)(rgb, seed=TEST_SEED).probs
     s = score(labels, probs)
     return {"miou": s.miou, "accuracy": s.accuracy, "ece": s.ece, "iou": list(s.iou)}
+
+
+def image_uncertainty(config: CampaignConfig, model: ERFNet, rgb: np.ndarray) -> np.ndarray:
+    """Per image of ``rgb`` (N, H, W, 3), the mean MC-dropout mutual information (nats) of
+    the model's prediction, MC inference as the campaign's with the fixed test seed: (N,)."""
+    return _predictor(config, model)(rgb, seed=TEST_SEED).mutual_info.mean(axis=(1, 2))
 
 
 def _planner(config: CampaignConfig, mission: int, world: World):
@@ -535,7 +542,7 @@ def _replay(config: CampaignConfig) -> list[Sample]:
 
     if config.retraining.replay is None:
         return []
-    samples, _ = load_buffer(config.retraining.replay)
+    samples, _, _ = load_buffer(config.retraining.replay)
     size = config.mission.image_size
     if samples and samples[0].rgb.shape[:2] != (size, size):
         raise ConfigError(

@@ -12,13 +12,16 @@ be stored between deployments, and what every later re-training pays for in comp
   compute grow with every deployment);
 * ``reservoir``: a uniform sample of fixed size over every image seen so far (reservoir
   sampling, Vitter's algorithm R), so each earlier deployment is represented in proportion
-  to its images, at a constant cost.
+  to its images, at a constant cost;
+* ``uncertain``: the fixed number of images the robot was least sure of: the highest mean
+  epistemic uncertainty (MC-dropout mutual information, the quantity the map fuses) under
+  the model that ended the image's deployment, scored once when the image is offered.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
@@ -32,6 +35,7 @@ __all__ = [
     "Memory",
     "NoMemory",
     "ReservoirReplay",
+    "UncertainReplay",
     "load_buffer",
     "memory_for",
     "save_buffer",
@@ -44,26 +48,42 @@ class Memory:
     to it so far (what reservoir sampling needs)."""
 
     name: ClassVar[str] = "base"
+    needs_scores: ClassVar[bool] = False
+    """Whether :meth:`update` needs each new image's uncertainty."""
     buffer: list[Sample]
     seen: int = 0
+    scores: list[float] = field(default_factory=list)
+    """Per buffered image, its uncertainty when it was offered (NaN: not scored)."""
 
-    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
-        """Offer a deployment's training images to the buffer."""
+    def update(
+        self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
+    ) -> None:
+        """Offer a deployment's training images to the buffer (``scores``: per image, its
+        mean uncertainty under the deployment's final model, for ``needs_scores``)."""
         raise NotImplementedError
+
+    def _keep(self, sample: Sample, score: float) -> None:
+        self.buffer.append(sample)
+        self.scores.append(score)
+
+
+def _scores_of(new: LabelledSet, scores: np.ndarray | None) -> np.ndarray:
+    return np.full(len(new), np.nan) if scores is None else np.asarray(scores, float)
 
 
 class NoMemory(Memory):
     name = "none"
 
-    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
+    def update(self, new, rng, scores=None) -> None:
         self.seen += len(new)
 
 
 class FullReplay(Memory):
     name = "full"
 
-    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
-        self.buffer.extend(new)
+    def update(self, new, rng, scores=None) -> None:
+        for sample, score in zip(new, _scores_of(new, scores), strict=True):
+            self._keep(sample, float(score))
         self.seen += len(new)
 
 
@@ -76,18 +96,39 @@ class ReservoirReplay(Memory):
     name = "reservoir"
     size: int = 64
 
-    def update(self, new: LabelledSet, rng: np.random.Generator) -> None:
-        for sample in new:
+    def update(self, new, rng, scores=None) -> None:
+        for sample, score in zip(new, _scores_of(new, scores), strict=True):
             if len(self.buffer) < self.size:
-                self.buffer.append(sample)
+                self._keep(sample, float(score))
             else:
                 slot = int(rng.integers(0, self.seen + 1))
                 if slot < self.size:
-                    self.buffer[slot] = sample
+                    self.buffer[slot], self.scores[slot] = sample, float(score)
             self.seen += 1
 
 
-MEMORY_TYPES: dict[str, type[Memory]] = {m.name: m for m in (NoMemory, FullReplay, ReservoirReplay)}
+@dataclass
+class UncertainReplay(Memory):
+    """The ``size`` images of the highest uncertainty so far (ties: the earlier image)."""
+
+    name = "uncertain"
+    needs_scores = True
+    size: int = 64
+
+    def update(self, new, rng, scores=None) -> None:
+        if scores is None or len(scores) != len(new):
+            raise ValueError("the uncertain memory needs one uncertainty per new image")
+        samples = [*self.buffer, *new]
+        values = np.array([*self.scores, *np.asarray(scores, float)])
+        order = np.argsort(-values, kind="stable")[: self.size]
+        self.buffer = [samples[i] for i in order]
+        self.scores = [float(values[i]) for i in order]
+        self.seen += len(new)
+
+
+MEMORY_TYPES: dict[str, type[Memory]] = {
+    m.name: m for m in (NoMemory, FullReplay, ReservoirReplay, UncertainReplay)
+}
 """Memory strategies by name."""
 
 
@@ -95,14 +136,14 @@ def memory_for(name: str, size: int) -> Memory:
     """An empty memory of strategy ``name`` (``size``: the bounded buffers' images)."""
     if name not in MEMORY_TYPES:
         raise ValueError(f"unknown memory {name!r}; choose one of {', '.join(MEMORY_TYPES)}")
-    if name == "reservoir":
-        return ReservoirReplay(buffer=[], size=size)
+    if name in ("reservoir", "uncertain"):
+        return MEMORY_TYPES[name](buffer=[], size=size)
     return MEMORY_TYPES[name](buffer=[])
 
 
 def save_buffer(path: str | os.PathLike, memory: Memory) -> None:
-    """Write the buffer (images, labels, label sources; depth is not kept) and ``seen``
-    atomically as one .npz."""
+    """Write the buffer (images, labels, label sources and scores; depth is not kept) and
+    ``seen`` atomically as one .npz."""
     from sim3d.files import write_atomic
 
     if memory.buffer:
@@ -115,14 +156,19 @@ def save_buffer(path: str | os.PathLike, memory: Memory) -> None:
     write_atomic(
         path,
         lambda f: np.savez_compressed(
-            f, rgb=rgb, labels=labels, source=source, seen=np.int64(memory.seen)
+            f,
+            rgb=rgb,
+            labels=labels,
+            source=source,
+            score=np.asarray(memory.scores, np.float64),
+            seen=np.int64(memory.seen),
         ),
     )
 
 
-def load_buffer(path: str | os.PathLike) -> tuple[list[Sample], int]:
-    """The buffer's samples and ``seen`` count, as :func:`save_buffer` wrote them (a
-    damaged file is an error naming it)."""
+def load_buffer(path: str | os.PathLike) -> tuple[list[Sample], int, list[float]]:
+    """The buffer's samples, ``seen`` count and scores, as :func:`save_buffer` wrote them
+    (a damaged file is an error naming it)."""
     from semial.campaign.run_folder import read_arrays
 
     data = read_arrays(Path(path))
@@ -130,4 +176,4 @@ def load_buffer(path: str | os.PathLike) -> tuple[list[Sample], int]:
         Sample(rgb, labels, source)
         for rgb, labels, source in zip(data["rgb"], data["labels"], data["source"], strict=True)
     ]
-    return samples, int(data["seen"])
+    return samples, int(data["seen"]), [float(v) for v in data["score"]]

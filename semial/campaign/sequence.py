@@ -38,6 +38,7 @@ from pydantic.dataclasses import dataclass as config_dataclass
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
 from semial.campaign.transfer import TransferMeasures, transfer_measures
 from semial.config_io import STRICT, ConfigError, from_plain, load_toml, to_plain, write_toml_atomic
+from semial.training import LabelledSet
 from sim3d.files import FolderLock, check_output_folder, write_atomic
 
 __all__ = [
@@ -73,10 +74,10 @@ class SequenceConfig:
     """The campaign of every deployment (planner, strategy, missions, model...); its
     ``scene`` and ``evaluation.scene`` are replaced by each deployment's."""
     memory: str = "none"
-    """What is kept of earlier worlds: ``none``, ``full`` or ``reservoir``
+    """What is kept of earlier worlds: ``none``, ``full``, ``reservoir`` or ``uncertain``
     (:data:`semial.campaign.memory.MEMORY_TYPES`)."""
     buffer_size: Annotated[int, Field(ge=1)] = 64
-    """Images a bounded memory (``reservoir``) keeps."""
+    """Images a bounded memory (``reservoir``, ``uncertain``) keeps."""
 
     @field_validator("memory")
     @classmethod
@@ -176,20 +177,23 @@ def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) ->
     from semial.campaign.memory import load_buffer, memory_for, save_buffer
     from semial.campaign.run_folder import read_arrays
     from semial.campaign.seeds import MEMORY_STREAM, seed_stream
-    from semial.training import LabelledSet, Sample
+    from semial.training import Sample
 
     path = root / f"memory_{index:02d}.npz"
     if path.is_file():
         return path
     memory = memory_for(sequence.memory, sequence.buffer_size)
     if index > 0:
-        memory.buffer, memory.seen = load_buffer(root / f"memory_{index - 1:02d}.npz")
+        memory.buffer, memory.seen, memory.scores = load_buffer(
+            root / f"memory_{index - 1:02d}.npz"
+        )
     last = sequence.campaign.missions - 1
     kept = read_arrays(folder / "training" / f"mission_{last:02d}.npz")
     new = LabelledSet(
         Sample(*arrays) for arrays in zip(kept["rgb"], kept["labels"], kept["source"], strict=True)
     )
-    memory.update(new, seed_stream(sequence.campaign.seed, MEMORY_STREAM, index))
+    scores = _uncertainty(folder, new) if memory.needs_scores else None
+    memory.update(new, seed_stream(sequence.campaign.seed, MEMORY_STREAM, index), scores)
     save_buffer(path, memory)
     return path
 
@@ -311,6 +315,20 @@ def run_sequence(
             start, replay = final, remembered
     scores = np.array([r["miou"] for r in rows], dtype=np.float64)
     return SequenceResult(root, scores, transfer_measures(scores))
+
+
+def _uncertainty(folder: Path, images: LabelledSet) -> np.ndarray:
+    """Per image, the mean MC-dropout mutual information (nats) under the final model of the
+    deployment in ``folder``, as the campaign predicts (its threads and precision)."""
+    from semial.campaign.campaign import image_uncertainty
+    from semial.campaign.run_folder import RunFolder
+    from semial.mapping.threads import torch_threads
+    from semial.model import load_checkpoint
+
+    config = RunFolder.stored_config(folder)
+    model = load_checkpoint(RunFolder.checkpoint_path(folder, config.missions - 1)).model
+    with torch_threads(config.threads):
+        return image_uncertainty(config, model, np.stack([s.rgb for s in images]))
 
 
 def _images_in(buffer: Path | None) -> int:

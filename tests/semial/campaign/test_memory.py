@@ -8,6 +8,7 @@ from semial.campaign.memory import (
     FullReplay,
     NoMemory,
     ReservoirReplay,
+    UncertainReplay,
     load_buffer,
     memory_for,
     save_buffer,
@@ -75,13 +76,27 @@ def test_a_buffer_reads_back_as_written(tmp_path):
     memory = memory_for("full", 0)
     memory.update(images(0, 3), np.random.default_rng(0))
     save_buffer(tmp_path / "memory.npz", memory)
-    samples, seen = load_buffer(tmp_path / "memory.npz")
-    assert seen == 3
+    samples, seen, scores = load_buffer(tmp_path / "memory.npz")
+    assert seen == 3 and len(scores) == 3 and np.isnan(scores).all()  # full scores nothing
     for got, want in zip(samples, memory.buffer, strict=True):
         for name in ("rgb", "labels", "source"):
             np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
     save_buffer(tmp_path / "empty.npz", memory_for("none", 0))
-    assert load_buffer(tmp_path / "empty.npz") == ([], 0)
+    assert load_buffer(tmp_path / "empty.npz") == ([], 0, [])
+
+
+def test_the_uncertain_memory_keeps_the_least_certain_images():
+    memory = memory_for("uncertain", 3)
+    assert isinstance(memory, UncertainReplay) and memory.needs_scores
+    rng = np.random.default_rng(0)
+    memory.update(images(0, 4), rng, np.array([0.1, 0.5, 0.3, 0.2]))
+    assert ids(memory) == [1, 2, 3] and memory.scores == [0.5, 0.3, 0.2]
+    # a later deployment's more uncertain images push the earlier ones out, ties keep
+    # the earlier image
+    memory.update(images(4, 3), rng, np.array([0.4, 0.05, 0.3]))
+    assert ids(memory) == [1, 4, 2] and memory.seen == 7
+    with pytest.raises(ValueError, match="needs one uncertainty per new image"):
+        memory.update(images(7, 2), rng)
 
 
 def test_an_unknown_memory_is_refused():

@@ -122,3 +122,26 @@ def test_a_reservoir_keeps_its_size_and_its_images_join_the_next_deployment(tmp_
     assert rows[0][0]["train_images"] == rows[1][0]["train_images"]  # replay not counted
     assert rows[0][0]["human_images"] == rows[1][0]["human_images"]
     assert not np.array_equal(kept.scores[2], plain.scores[2])
+
+
+@pytest.mark.slow
+def test_the_uncertain_memory_scores_images_by_the_deployments_final_model(tmp_path):
+    from semial.campaign.campaign import image_uncertainty
+    from semial.campaign.memory import load_buffer
+    from semial.campaign.run_folder import RunFolder, read_arrays
+    from semial.mapping.threads import torch_threads
+    from semial.model import load_checkpoint
+
+    seq = replace(two_worlds(), memory="uncertain", buffer_size=2)
+    run_sequence(seq, tmp_path / "seq", progress=False)
+    samples, seen, scores = load_buffer(tmp_path / "seq" / "memory_00.npz")
+    folder = tmp_path / "seq" / "deployment_00"
+    kept = read_arrays(folder / "training" / "mission_00.npz")
+    model = load_checkpoint(RunFolder.checkpoint_path(folder, 0)).model
+    config = RunFolder.stored_config(folder)
+    with torch_threads(config.threads):  # as the sequence scored them
+        want = image_uncertainty(config, model, kept["rgb"])
+    assert seen == len(kept["rgb"]) and len(samples) == 2
+    # the two most uncertain images of the deployment's last training set, in that order
+    assert scores == pytest.approx(sorted(want, reverse=True)[:2])
+    np.testing.assert_array_equal(samples[0].rgb, kept["rgb"][int(np.argmax(want))])
