@@ -21,6 +21,7 @@ import csv
 import os
 import shutil
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -457,18 +458,20 @@ def is_report_file(name: str) -> bool:
     )
 
 
-def _install(tmp: Path, out: Path) -> None:
+def install_report(
+    tmp: Path, out: Path, is_own: Callable[[str], bool] = is_report_file, last: str = "report.md"
+) -> None:
     """Put the finished report folder ``tmp`` in place as ``out``. Over an existing report
-    the old report's own files not made again are deleted and the new ones renamed in one
-    by one, report.md last (a crash leaves old and new figures, never a lost file); every
-    other file of ``out`` stays where it is."""
+    the old report's own files (``is_own``) not made again are deleted and the new ones
+    renamed in one by one, ``last`` last (a crash leaves old and new figures, never a lost
+    file); every other file of ``out`` stays where it is."""
     if not out.is_dir() or not any(out.iterdir()):
         replace_folder(tmp, out)
         return
     for old in out.iterdir():
-        if old.is_file() and is_report_file(old.name) and not (tmp / old.name).exists():
+        if old.is_file() and is_own(old.name) and not (tmp / old.name).exists():
             old.unlink()
-    for name in sorted((p.name for p in tmp.iterdir()), key=lambda n: n == "report.md"):
+    for name in sorted((p.name for p in tmp.iterdir()), key=lambda n: n == last):
         os.replace(tmp / name, out / name)
     tmp.rmdir()
 
@@ -522,7 +525,7 @@ def write_report(
         text = _markdown(agg, records)
         text += "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n"
         write_atomic(tmp / "report.md", text)
-        _install(tmp, out)
+        install_report(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

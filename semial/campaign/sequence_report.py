@@ -17,15 +17,22 @@ from pathlib import Path
 import numpy as np
 
 from semial.campaign.findings import sample_std
+from semial.campaign.report import install_report
 from semial.campaign.run_folder import RunFolderError
 from semial.campaign.sequence import MARKER, SequenceConfig
 from semial.campaign.transfer import TransferMeasures, transfer_measures
 from semial.config_io import load_toml
-from sim3d.files import check_output_folder, new_folder, replace_folder
+from sim3d.files import check_output_folder, new_folder
 
 __all__ = ["is_sequence_folder", "write_sequence_report"]
 
 REPORT = "transfer_report.md"
+
+
+def is_sequence_report_file(name: str) -> bool:
+    """Whether a file of this name is one :func:`write_sequence_report` makes (and
+    replaces); any other file in a report folder stays."""
+    return name == REPORT or (name.startswith("transfer_") and name.endswith(".png"))
 
 
 def is_sequence_folder(path: str | os.PathLike) -> bool:
@@ -159,7 +166,7 @@ def write_sequence_report(
         if unfinished:
             lines += ["Not finished (not scored): " + ", ".join(str(r.root) for r in unfinished)]
         (tmp / REPORT).write_text("\n".join(lines) + "\n")
-        replace_folder(tmp, out)
+        install_report(tmp, out, is_sequence_report_file, REPORT)
     except BaseException:
         import shutil
 

@@ -52,3 +52,19 @@ def test_unfinished_sequences_are_named_not_scored(tmp_path):
     with pytest.raises(RunFolderError, match="none of the sequences has finished"):
         write_sequence_report([half], tmp_path / "other")
     assert not (tmp_path / "other").exists()
+
+
+def test_a_report_over_an_old_one_keeps_the_pages_beside_it(tmp_path):
+    a = make_sequence(tmp_path / "a", 0, [[0.2, 0.1], [0.6, 0.2], [0.4, 0.7]])
+    out = tmp_path / "report"
+    write_sequence_report([a], out)
+    (out / "README.md").write_text("what the study shows")
+    with pytest.raises(Exception, match="already holds a report folder"):
+        write_sequence_report([a], out)
+    write_sequence_report([a], out, force=True)
+    assert (out / "README.md").read_text() == "what the study shows"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "README.md",
+        "transfer_0.png",
+        "transfer_report.md",
+    ]
