@@ -506,7 +506,7 @@ def _start(
         if strategy.warms_up:
             model = _self_warmup(config, world, model, run, progress)
             save_checkpoint(
-                run.root / "checkpoints" / "warmup.pt",
+                run.warmup_path,
                 model,
                 class_names=classes.names,
                 preset=config.model,
@@ -522,7 +522,7 @@ def _start(
         strategy=strategy,
         device=device,
         # Re-training starts from the pre-trained model (``self``: the warmed-up one).
-        base=run.root / "checkpoints" / "warmup.pt" if strategy.warms_up else pretrained,
+        base=run.warmup_path if strategy.warms_up else pretrained,
         model=model,
         vmap=vmap,
         human=human,

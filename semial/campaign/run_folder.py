@@ -297,14 +297,26 @@ class RunFolder:
 
     # --- files ----------------------------------------------------------------------------
     def path(self, kind: str, mission: int, suffix: str) -> Path:
-        folder = self.root / kind
-        folder.mkdir(parents=True, exist_ok=True)
-        return folder / f"mission_{mission:02d}{suffix}"
+        """Where mission ``mission``'s file of ``kind`` goes (its folder is made)."""
+        path = self.file_path(self.root, kind, mission, suffix)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
+
+    @staticmethod
+    def file_path(root: str | os.PathLike, kind: str, mission: int, suffix: str) -> Path:
+        """Mission ``mission``'s file of ``kind`` (``checkpoints``, ``maps``, ``labels``,
+        ``training``...) in the run folder ``root``: the one place these names are made."""
+        return Path(root) / kind / f"mission_{mission:02d}{suffix}"
+
+    @property
+    def warmup_path(self) -> Path:
+        """The ``self`` strategy's warmed-up model, every re-training's start."""
+        return self.root / "checkpoints" / "warmup.pt"
 
     @staticmethod
     def checkpoint_path(root: str | os.PathLike, mission: int) -> Path:
         """The model after mission ``mission`` of the run in ``root`` (read only)."""
-        return Path(root) / "checkpoints" / f"mission_{mission:02d}.pt"
+        return RunFolder.file_path(root, "checkpoints", mission, ".pt")
 
     def save_arrays(self, kind: str, mission: int, **arrays: np.ndarray) -> Path:
         path = self.path(kind, mission, ".npz")

@@ -175,7 +175,7 @@ def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) ->
     """The buffer after deployment ``index`` (``OUT/memory_NN.npz``, written once): the one
     before it, offered the deployment's last training set."""
     from semial.campaign.memory import load_buffer, memory_for, save_buffer
-    from semial.campaign.run_folder import read_arrays
+    from semial.campaign.run_folder import RunFolder, read_arrays
     from semial.campaign.seeds import MEMORY_STREAM, seed_stream
     from semial.training import Sample
 
@@ -188,7 +188,7 @@ def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) ->
             root / f"memory_{index - 1:02d}.npz"
         )
     last = sequence.campaign.missions - 1
-    kept = read_arrays(folder / "training" / f"mission_{last:02d}.npz")
+    kept = read_arrays(RunFolder.file_path(folder, "training", last, ".npz"))
     new = LabelledSet(
         Sample(*arrays) for arrays in zip(kept["rgb"], kept["labels"], kept["source"], strict=True)
     )
