@@ -365,4 +365,6 @@ def _score_row(
         row["human_images"] = last["human_images"]
         row["human_pixels"] = last["human_pixels"]
         row["human_seconds"] = last["human_seconds"]
+        # the deployment's own wall time (every session's), not deterministic
+        row["wall_time_s"] = round(sum(m.get("wall_time_s", 0.0) for m in state["missions"]), 1)
     return row

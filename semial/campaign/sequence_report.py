@@ -149,8 +149,8 @@ def write_sequence_report(
                 f"forgetting {_spread([m.mean_forgetting for m in measures])}",
                 "",
                 "| deployment | human images | human seconds | replayed images | "
-                "memory images | memory MB |",
-                "| --- | --- | --- | --- | --- | --- |",
+                "memory images | memory MB | wall min |",
+                "| --- | --- | --- | --- | --- | --- | --- |",
             ]
             for d, w in enumerate(worlds):
                 rows = [m.rows[d + 1] for m in members]
@@ -159,7 +159,8 @@ def write_sequence_report(
                     f"{np.mean([r['human_seconds'] for r in rows]):.0f} | "
                     f"{np.mean([r.get('replayed_images', 0) for r in rows]):.0f} | "
                     f"{np.mean([r.get('memory_images', 0) for r in rows]):.0f} | "
-                    f"{np.mean([r.get('memory_bytes', 0) for r in rows]) / 1e6:.1f} |"
+                    f"{np.mean([r.get('memory_bytes', 0) for r in rows]) / 1e6:.1f} | "
+                    f"{np.mean([r.get('wall_time_s', np.nan) for r in rows]) / 60:.1f} |"
                 )
             lines.append("")
         unfinished = [r for r in records if not r.finished]

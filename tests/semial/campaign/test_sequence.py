@@ -76,6 +76,7 @@ def test_a_sequence_scores_every_world_and_resumes_between_deployments(tmp_path,
         last = json.loads((folder / "state.json").read_text())["missions"][-1]
         assert whole.scores[i + 1, i] == pytest.approx(last["miou"], abs=5e-6)  # rounded there
         assert data["rows"][i + 1]["human_images"] == last["human_images"] > 0
+        assert data["rows"][i + 1]["wall_time_s"] > 0
     stored = (tmp_path / "whole" / "deployment_01" / "config.toml").read_text()
     assert "deployment_00/checkpoints/mission_00.pt" in stored  # carried from the one before
     m = whole.measures

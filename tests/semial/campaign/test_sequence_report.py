@@ -24,7 +24,7 @@ def make_sequence(root, seed, scores, memory="reservoir", rows=None):
     rows = rows or [{"miou": list(r)} for r in scores]
     for d, row in enumerate(rows[1:]):
         row.update(human_images=10 * (d + 1), human_seconds=100.0, replayed_images=8 * d)
-        row.update(memory_images=8, memory_bytes=2_000_000)
+        row.update(memory_images=8, memory_bytes=2_000_000, wall_time_s=90.0)
     (root / "transfer.json").write_text(
         json.dumps({"worlds": ["smoke", "smoke-source"], "rows": rows})
     )
@@ -40,7 +40,7 @@ def test_two_seeds_are_one_group_with_their_spread(tmp_path):
     assert "| after smoke | 0.700 ± 0.141 | 0.300 ± 0.141 |" in text
     # BWT: -0.2 at both seeds; FWT: 0.1 and 0.3
     assert "BWT -0.200 ± 0.000, FWT +0.200 ± 0.141, forgetting +0.200 ± 0.000" in text
-    assert "| smoke-source | 20 | 100 | 8 | 8 | 2.0 |" in text
+    assert "| smoke-source | 20 | 100 | 8 | 8 | 2.0 | 1.5 |" in text
     assert (tmp_path / "report" / "transfer_0.png").stat().st_size > 1000
 
 
