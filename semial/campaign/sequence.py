@@ -234,9 +234,15 @@ def _open(config: SequenceConfig | None, root: Path, resume: bool, force: bool) 
     if config is None:
         raise ConfigError("a new sequence needs a config")
     if check_output_folder(root, marker=MARKER, kind="sequence folder", force=force):
+        import os
         import shutil
 
-        shutil.rmtree(root)
+        # Never under a sequence another process is running: refused while it holds it.
+        aside = root.with_name(f".{root.name}.old")
+        with FolderLock(root, kind="sequence folder"):
+            shutil.rmtree(aside, ignore_errors=True)
+            os.replace(root, aside)
+        shutil.rmtree(aside)
     root.mkdir(parents=True, exist_ok=True)
     write_toml_atomic(marker, config.to_dict())
     return config

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import tomli_w
 
 from semial.campaign import campaign_preset, with_overrides
 from semial.campaign.sequence import (
@@ -58,6 +59,20 @@ def test_bad_sequences_are_refused_before_anything_is_written(tmp_path):
     assert not (tmp_path / "seq").exists()
     with pytest.raises(ConfigError, match="holds no sequence"):
         run_sequence(None, tmp_path / "seq", resume=True, progress=False)
+
+
+def test_a_sequence_another_process_runs_is_not_replaced(tmp_path):
+    from sim3d.files import FolderInUseError, FolderLock
+
+    root = tmp_path / "seq"
+    root.mkdir()
+    (root / "sequence.toml").write_text(tomli_w.dumps(two_worlds().to_dict()))
+    (root / "transfer.json").write_text("{}")
+    with FolderLock(root, kind="sequence folder"):  # as the running process holds it
+        for kw in ({"force": True}, {"resume": True}):
+            with pytest.raises(FolderInUseError, match="in use"):
+                run_sequence(two_worlds(), root, progress=False, **kw)
+    assert sorted(p.name for p in root.iterdir()) == ["sequence.toml", "transfer.json"]
 
 
 @pytest.mark.slow
