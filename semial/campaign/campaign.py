@@ -56,6 +56,7 @@ __all__ = [
     "evaluate_images",
     "evaluate_model",
     "image_uncertainty",
+    "pretrained_checkpoint",
     "retrain_config",
     "run_campaign",
     "scene_roles",
@@ -492,14 +493,7 @@ def _start(
     run.record_session(environment(device))
     if "mixes" not in run.state():
         run.set_state("mixes", world.mixes())
-    pretrained = config.pretrain.checkpoint(
-        config.model,
-        config.mission.image_size,
-        config.mission.fov_deg,
-        progress=progress,
-        device=device,
-        precision=config.precision,
-    )
+    pretrained = pretrained_checkpoint(config, device, progress)
     strategy = strategy_for(config.labelling)
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
@@ -532,6 +526,21 @@ def _start(
         progress=progress,
         console=console,
         on_waypoint=on_waypoint,
+    )
+
+
+def pretrained_checkpoint(
+    config: CampaignConfig, device: torch.device, progress: bool = True
+) -> Path:
+    """The checkpoint a run of ``config`` starts from (``pretrain.weights``, or the cached
+    pre-training for its model, mission camera and resolved precision)."""
+    return config.pretrain.checkpoint(
+        config.model,
+        config.mission.image_size,
+        config.mission.fov_deg,
+        progress=progress,
+        device=device,
+        precision=config.precision,
     )
 
 

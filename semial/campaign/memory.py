@@ -74,14 +74,18 @@ def _scores_of(new: LabelledSet, scores: np.ndarray | None) -> np.ndarray:
 class NoMemory(Memory):
     name = "none"
 
-    def update(self, new, rng, scores=None) -> None:
+    def update(
+        self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
+    ) -> None:
         self.seen += len(new)
 
 
 class FullReplay(Memory):
     name = "full"
 
-    def update(self, new, rng, scores=None) -> None:
+    def update(
+        self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
+    ) -> None:
         for sample, score in zip(new, _scores_of(new, scores), strict=True):
             self._keep(sample, float(score))
         self.seen += len(new)
@@ -96,7 +100,9 @@ class ReservoirReplay(Memory):
     name = "reservoir"
     size: int = 64
 
-    def update(self, new, rng, scores=None) -> None:
+    def update(
+        self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
+    ) -> None:
         for sample, score in zip(new, _scores_of(new, scores), strict=True):
             if len(self.buffer) < self.size:
                 self._keep(sample, float(score))
@@ -115,7 +121,9 @@ class UncertainReplay(Memory):
     needs_scores = True
     size: int = 64
 
-    def update(self, new, rng, scores=None) -> None:
+    def update(
+        self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
+    ) -> None:
         if scores is None or len(scores) != len(new):
             raise ValueError("the uncertain memory needs one uncertainty per new image")
         samples = [*self.buffer, *new]

@@ -259,7 +259,7 @@ def run_sequence(
 ) -> SequenceResult:
     """Run (or resume: ``config`` None takes the stored one) the sequence into ``out``;
     returns its accuracy matrix and transfer measures (also in ``OUT/transfer.json``)."""
-    from semial.campaign.campaign import run_campaign
+    from semial.campaign.campaign import pretrained_checkpoint, run_campaign
     from semial.campaign.run_folder import RunFolder
     from semial.campaign.world import held_out_images
     from semial.model.device import resolve_device
@@ -269,19 +269,21 @@ def run_sequence(
     where = resolve_device(device)  # a missing GPU is refused before anything is written
     if resume and force:
         raise ConfigError("--resume and --force contradict each other; pass one")
+    worlds = None
     if config is not None:  # every world is checked before any folder is touched
-        for c in (deployment_config(config, i) for i in range(len(config.deployments))):
-            for spec in (c.scene, c.evaluation.scene):
-                if spec is not None:
-                    check_scene(spec)
-    sequence = _open(config, root, resume, force)
-    worlds = [deployment_config(sequence, i) for i in range(len(sequence.deployments))]
+        worlds = [deployment_config(config, i) for i in range(len(config.deployments))]
+        for spec in (s for c in worlds for s in (c.scene, c.evaluation.scene)):
+            if spec is not None:
+                check_scene(spec)
+    sequence = _open(config, root, resume, force)  # on resume, equal to config or stored
+    worlds = worlds or [deployment_config(sequence, i) for i in range(len(sequence.deployments))]
     names = [d.scene for d in sequence.deployments]
     with FolderLock(root, kind="sequence folder"):
         tests = [held_out_images(c) for c in worlds]
         rows = _read_rows(root)
         start: Path | None = None
         replay: Path | None = None
+        replayed = 0  # images of the buffer replayed in deployment i
         for i in range(len(worlds)):
             folder = _folder(root, i)
             cfg = deployment_config(sequence, i, start, replay)
@@ -296,29 +298,23 @@ def run_sequence(
                 )
             stored = RunFolder.stored_config(folder)  # threads and precision resolved
             if not rows:  # row 0: the model the first deployment started from
-                first = stored.pretrain.checkpoint(
-                    stored.model,
-                    stored.mission.image_size,
-                    stored.mission.fov_deg,
-                    progress=progress,
-                    device=where,
-                    precision=stored.precision,
-                )
+                first = pretrained_checkpoint(stored, where, progress)
                 rows.append(_score_row(stored, first, tests, where, "pre-trained", None))
                 _write_rows(root, rows, names)
             final = RunFolder.checkpoint_path(folder, cfg.missions - 1)
             remembered = None
             if sequence.memory != "none":
                 remembered = _remember(sequence, root, i, folder)
+            kept = _images_in(remembered)
             if len(rows) < i + 2:
                 state = json.loads((folder / "state.json").read_text())
                 row = _score_row(stored, final, tests, where, f"deployment {i}", state)
-                row["replayed_images"] = _images_in(replay)
-                row["memory_images"] = _images_in(remembered)
+                row["replayed_images"] = replayed
+                row["memory_images"] = kept
                 row["memory_bytes"] = remembered.stat().st_size if remembered else 0
                 rows.append(row)
                 _write_rows(root, rows, names)
-            start, replay = final, remembered
+            start, replay, replayed = final, remembered, kept
     scores = np.array([r["miou"] for r in rows], dtype=np.float64)
     return SequenceResult(root, scores, transfer_measures(scores))
 

@@ -54,11 +54,7 @@ class SequenceRecord:
     def group(self) -> str:
         """What the sequence is, but its seed: memory, planner, strategy and worlds."""
         c = self.config
-        memory = (
-            c.memory
-            if c.memory == "none" or c.memory == "full"
-            else (f"{c.memory} {c.buffer_size}")
-        )
+        memory = c.memory if c.memory in ("none", "full") else f"{c.memory} {c.buffer_size}"
         strategy = c.campaign.labelling.strategy
         return f"{c.campaign.planner} / {strategy}, memory {memory}: {' -> '.join(self.worlds)}"
 

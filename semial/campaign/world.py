@@ -59,16 +59,8 @@ class World:
     """The scenes of one campaign config (see the module docstring)."""
 
     def __init__(self, config: CampaignConfig) -> None:
-        e, m = config.evaluation, config.mission
-        self.scene = resolve_scene(config.scene)
-        if e.scene is None:
-            self.area, self.test_area = self.scene.split(e.test_fraction)
-        else:
-            self.area, self.test_area = self.scene, resolve_scene(e.scene)
-            if self.test_area.classes != self.area.classes:
-                raise ValueError(
-                    f"the test scene {e.scene!r} has other classes than {config.scene!r}"
-                )
+        m = config.mission
+        self.scene, self.area, self.test_area = _areas(config)
         self.intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
         self.renderer = Renderer(self.area)
         self.flight = config.flight
@@ -129,15 +121,26 @@ def _test_images(
     return np.stack([f.rgb for f in frames]), np.stack([f.labels for f in frames])
 
 
+def _areas(config: CampaignConfig) -> tuple[Scene, Scene, Scene]:
+    """The scene, the area flown and the test area: a held-out strip of the scene
+    (``evaluation.scene`` None) or a test scene of the same classes."""
+    e = config.evaluation
+    scene = resolve_scene(config.scene)
+    if e.scene is None:
+        return scene, *scene.split(e.test_fraction)
+    test_area = resolve_scene(e.scene)
+    if test_area.classes != scene.classes:
+        raise ValueError(f"the test scene {e.scene!r} has other classes than {config.scene!r}")
+    return scene, scene, test_area
+
+
 def held_out_images(config: CampaignConfig) -> tuple[np.ndarray, np.ndarray]:
     """The test images of ``config``'s world alone (as :class:`World` has them, without its
     renderer, planning context and validation set): RGB (N, H, W, 3) uint8 and labels
     (N, H, W) uint8."""
-    e, m = config.evaluation, config.mission
-    scene = resolve_scene(config.scene)
-    test_area = scene.split(e.test_fraction)[1] if e.scene is None else resolve_scene(e.scene)
+    m = config.mission
     intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
-    return _test_images(config, test_area, intrinsics)
+    return _test_images(config, _areas(config)[2], intrinsics)
 
 
 def nadir_views(
