@@ -39,6 +39,7 @@ from sim3d.files import write_atomic
 __all__ = [
     "STRICT",
     "ConfigError",
+    "flatten",
     "from_plain",
     "load_toml",
     "to_plain",
@@ -53,6 +54,19 @@ STRICT = pydantic.ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 
 class ConfigError(UserError, ValueError):
     """A config file or override does not fit the config's fields."""
+
+
+def flatten(table: dict, prefix: str = "") -> dict:
+    """Nested tables -> dotted keys: ``{"mission": {"budget_s": 600}}`` becomes
+    ``{"mission.budget_s": 600}`` (a sweep's grid axes, results.csv's columns)."""
+    out = {}
+    for key, value in table.items():
+        full = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{full}."))
+        else:
+            out[full] = value
+    return out
 
 
 def to_plain(config: Any) -> Any:

@@ -12,13 +12,16 @@ from semial.campaign.config import (
     with_overrides,
 )
 from semial.campaign.run_folder import METRICS_COLUMNS, RunFolder, RunFolderError
+from semial.campaign.tracking import CampaignCallback, Examples
 
 __all__ = [
     "METRICS_COLUMNS",
     "PRESETS",
+    "CampaignCallback",
     "CampaignConfig",
     "CampaignResult",
     "EvaluationConfig",
+    "Examples",
     "LabellingConfig",
     "MissionConfig",
     "PretrainConfig",

@@ -11,9 +11,10 @@ run folder by the mission before.
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,15 @@ from semial.campaign.protocol import mission_planner
 from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import CLICK_STREAM, WARMUP_STREAM, mission_seed, seed_stream
 from semial.campaign.strategies import Strategy, strategy_for
+from semial.campaign.tracking import (
+    Callbacks,
+    CampaignCallback,
+    Examples,
+    LogFile,
+    StatusFile,
+    TensorBoardLog,
+    time_left_s,
+)
 from semial.campaign.world import TEST_SEED, World
 from semial.config_io import ConfigError
 from semial.mapping import VoxelMap, load_map, save_map
@@ -90,6 +100,18 @@ def evaluate_images(
     probs = _predictor(config, model)(rgb, seed=TEST_SEED).probs
     s = score(labels, probs)
     return {"miou": s.miou, "accuracy": s.accuracy, "ece": s.ece, "iou": list(s.iou)}
+
+
+def example_images(config: CampaignConfig, world: World, model: ERFNet, n: int = 2) -> Examples:
+    """The first ``n`` test images with the model's prediction and uncertainty (MC
+    inference as the campaign's, with the fixed test seed), for loggers."""
+    out = _predictor(config, model)(world.test_rgb[:n], seed=TEST_SEED)
+    return Examples(
+        rgb=world.test_rgb[:n],
+        truth=world.test_labels[:n],
+        prediction=out.labels,
+        uncertainty=out.mutual_info,
+    )
 
 
 def image_uncertainty(config: CampaignConfig, model: ERFNet, rgb: np.ndarray) -> np.ndarray:
@@ -212,6 +234,8 @@ def run_campaign(
     console: Console | None = None,
     device: str = "auto",
     wait: bool = False,
+    callbacks: Sequence[CampaignCallback] = (),
+    tensorboard: bool = True,
 ) -> CampaignResult:
     """Run (or resume) a campaign into the run folder ``out``; returns its metrics rows.
 
@@ -221,7 +245,10 @@ def run_campaign(
     and every session's device is recorded in state.json) are checked here,
     and the run folder refuses a folder it must not change, or one that another process is
     running (``wait``: wait for that process instead). Torch runs on the config's thread
-    count (restored afterwards)."""
+    count (restored afterwards).
+
+    The run folder gets ``log.txt``, ``status.json`` and (``tensorboard``) TensorBoard
+    event files (:mod:`semial.campaign.tracking`); ``callbacks`` are called beside them."""
     console = console or Console(stderr=True, quiet=not progress)
     stored = RunFolder.stored_config(out) if config is None else config
     for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
@@ -232,7 +259,20 @@ def run_campaign(
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
         torch_threads(run.config.threads),  # results depend on the thread count
     ):
-        rows = _run(run, where, progress, on_waypoint, console)
+        loggers: list[CampaignCallback] = [
+            LogFile(run.root),
+            StatusFile(run.root, run.config.missions, run.state()["missions"]),
+        ]
+        if tensorboard:
+            loggers.append(TensorBoardLog(run.root))
+        hooks = Callbacks([*loggers, *callbacks])
+        try:
+            rows = _run(run, where, progress, on_waypoint, console, hooks)
+        except BaseException as err:
+            with contextlib.suppress(Exception):  # a logger never hides what stopped the run
+                hooks.on_end(err)
+            raise
+        hooks.on_end(None)
     return CampaignResult(run.root, rows)
 
 
@@ -258,10 +298,14 @@ class _Campaign:
     progress: bool
     console: Console
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None
+    callbacks: Callbacks
 
     @property
     def config(self) -> CampaignConfig:
         return self.run.config
+
+    def say(self, text: str) -> None:
+        _say(self.console, self.callbacks, text)
 
     def mission(self, m: int) -> dict:
         """Mission ``m``: fly, label, re-train, re-fuse, evaluate, record; returns its row.
@@ -269,10 +313,16 @@ class _Campaign:
         training set."""
         t0 = time.perf_counter()
         rng = seed_stream(self.config.seed, m)
+        phase = self.callbacks.on_phase
+        phase(m, "flying")
         log = self.fly(m, rng)
+        phase(m, "labelling")
         answers, clicks = self.label(m, log, rng)
+        phase(m, "training")
         train_data, result, train_time = self.retrain(m, log, answers, rng)
+        phase(m, "re-fusing")
         self.fuse_again(m, log)
+        phase(m, "evaluating")
         return self.record(m, log, train_data, result, clicks, t0, train_time)
 
     def fly(self, m: int, rng: np.random.Generator) -> MissionLog:
@@ -306,7 +356,7 @@ class _Campaign:
                 on_waypoint=waypoint,
                 capture_start=m == 0,  # later missions start where mission 0 did
             )
-        self.console.log(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
+        self.say(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
         return log
 
     def label(
@@ -329,7 +379,7 @@ class _Campaign:
         if answers is not None:
             self.run.save_arrays("clicks", m, **answers.to_arrays())
             clicks += len(answers)
-            self.console.log(f"mission {m}: {len(answers)} segments answered")
+            self.say(f"mission {m}: {len(answers)} segments answered")
         return answers, clicks
 
     def retrain(
@@ -348,7 +398,7 @@ class _Campaign:
         )
         if answers is not None:  # every answered voxel counts once more
             vmap.add_train_counts(answers.voxel_ids, 1.0)
-        self.console.log(f"mission {m}: training on {len(train_data)} images")
+        self.say(f"mission {m}: training on {len(train_data)} images")
         classes = world.scene.classes
         if config.retraining.start == "pretrained":
             self.model = load_checkpoint(
@@ -361,6 +411,7 @@ class _Campaign:
             world.validation,
             retrain_config(config, mission_seed(config.seed, m)),
             progress=self.progress,
+            on_epoch=lambda record, total: self.callbacks.on_train_epoch(m, record, total),
         )
         train_time = time.perf_counter() - t_train
         save_checkpoint(
@@ -370,6 +421,7 @@ class _Campaign:
             preset=config.model,
             metadata={"train": result.to_dict()},
         )
+        self.run.save_history(m, [asdict(record) for record in result.history])
         if config.retraining.keep_training_set and m == config.missions - 1:
             self.run.save_arrays(
                 "training",
@@ -440,11 +492,24 @@ class _Campaign:
         }
         self.run.commit_mission(row)
         self.rows.append(row)
-        self.console.log(
+        left_s = time_left_s([r.get("wall_time_s", 0.0) for r in self.rows], config.missions)
+        self.say(
             f"mission {m}: mIoU {row['miou']:.3f}, accuracy {row['accuracy']:.3f}, "
-            f"{row['human_images']} human images / {row['human_pixels']} px"
+            f"{row['human_images']} human images / {row['human_pixels']} px; "
+            f"{row['wall_time_s'] / 60:.1f} min, about {left_s / 60:.0f} min left "
+            f"({config.missions - len(self.rows)} to go)"
         )
+        examples = None
+        if self.callbacks.wants_examples:
+            examples = example_images(config, self.world, self.model)
+        self.callbacks.on_mission_end(row, result, examples)
         return row
+
+
+def _say(console: Console, callbacks: Callbacks, text: str) -> None:
+    """Show ``text`` on the terminal and hand it to the loggers (log.txt)."""
+    console.log(text)
+    callbacks.on_message(text)
 
 
 def _run(
@@ -453,8 +518,9 @@ def _run(
     progress: bool,
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None,
     console: Console,
+    callbacks: Callbacks,
 ) -> list[dict]:
-    loop = _start(run, device, progress, on_waypoint, console)
+    loop = _start(run, device, progress, on_waypoint, console, callbacks)
     for m in range(run.completed, run.config.missions):
         loop.mission(m)
     return loop.rows
@@ -466,13 +532,12 @@ def _start(
     progress: bool,
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None,
     console: Console,
+    callbacks: Callbacks,
 ) -> _Campaign:
     """The campaign's world and the model and map its next mission starts from: after the
     pre-trained model's baseline for a new run, read back from the run folder for a
     resumed one."""
     config = run.config
-    for line in scene_roles(config):  # once the run folder is open: no error follows it
-        console.log(line)
     with console.status(f"scene {config.scene!r}, test and validation images..."):
         world = World(config)
     classes = world.scene.classes
@@ -490,7 +555,13 @@ def _start(
         for key in store.keys():
             store.load(key)
         model = model.to(device)
+    # The loggers start once everything is read back: a refused resume changes no file.
+    callbacks.on_start(config, classes, done)
+    for line in scene_roles(config):
+        _say(console, callbacks, line)
     run.record_session(environment(device))
+    if "class_names" not in run.state():  # metrics.csv's per-class IoU columns
+        run.set_state("class_names", list(classes.names))
     if "mixes" not in run.state():
         run.set_state("mixes", world.mixes())
     pretrained = pretrained_checkpoint(config, device, progress)
@@ -508,7 +579,7 @@ def _start(
         run.save_baseline(evaluate_model(config, world, model))
         vmap = world.empty_map(config)
     else:
-        console.log(f"resuming after mission {done - 1}")
+        _say(console, callbacks, f"resuming after mission {done - 1}")
     return _Campaign(
         run=run,
         world=world,
@@ -526,6 +597,7 @@ def _start(
         progress=progress,
         console=console,
         on_waypoint=on_waypoint,
+        callbacks=callbacks,
     )
 
 

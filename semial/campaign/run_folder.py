@@ -8,12 +8,15 @@ Layout::
                            point; it holds a SHA-256 of its content, checked on every read)
     metrics.csv            one row per completed mission (regenerated from state.json); only
                            columns that the config and seed decide, so that two runs of one
-                           config with one thread count give byte-identical files
+                           config with one thread count give byte-identical files; the
+                           per-class IoU as ``iou_<class>`` once state.json names the classes
     timings.csv            wall time per completed mission (differs from run to run)
     checkpoints/mission_XX.pt, maps/mission_XX.npz, paths/mission_XX.npz,
     labels/mission_XX.npz, frames/mission_XX/*.npz, report/
     clicks/mission_XX.npz  strategy ``clicks``: the segments answered after each mission
                            (:class:`semial.campaign.clicks.Answers`)
+    history/mission_XX.csv the mission's re-training per epoch: epoch, train_loss (nats),
+                           val_miou, lr (:data:`HISTORY_COLUMNS`)
 
 A mission counts as done only once ``state.json`` lists it; that file is replaced
 atomically after all of the mission's files are written. On resume everything belonging to
@@ -48,7 +51,14 @@ from semial.model.device import resolve_device, resolve_precision
 from sim3d.errors import UserError
 from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
 
-__all__ = ["METRICS_COLUMNS", "TIMING_COLUMNS", "RunFolder", "RunFolderError", "read_arrays"]
+__all__ = [
+    "HISTORY_COLUMNS",
+    "METRICS_COLUMNS",
+    "TIMING_COLUMNS",
+    "RunFolder",
+    "RunFolderError",
+    "read_arrays",
+]
 
 METRICS_COLUMNS = (
     "mission",
@@ -75,7 +85,10 @@ like ``human_images`` and ``human_pixels``."""
 TIMING_COLUMNS = ("mission", "wall_time_s", "train_time_s")
 """Columns of timings.csv."""
 
-_PER_MISSION = ("checkpoints", "maps", "paths", "labels", "clicks")
+HISTORY_COLUMNS = ("epoch", "train_loss", "val_miou", "lr")
+"""Columns of history/mission_XX.csv (:class:`semial.training.trainer.EpochRecord`)."""
+
+_PER_MISSION = ("checkpoints", "maps", "paths", "labels", "clicks", "history")
 MARKER = "config.toml"
 """The file that makes a folder a run folder."""
 
@@ -96,6 +109,18 @@ def _csv(columns: tuple[str, ...], rows: list[dict]) -> str:
     for row in rows:
         writer.writerow(row)
     return buf.getvalue()
+
+
+def _metrics_csv(state: dict) -> str:
+    """metrics.csv of ``state``: :data:`METRICS_COLUMNS`, then ``iou_<class>`` per class
+    named in ``state["class_names"]`` (empty where a class is absent from the test set)."""
+    names = state.get("class_names", [])
+    columns = METRICS_COLUMNS + tuple(f"iou_{name}" for name in names)
+    rows = [
+        {**row, **{f"iou_{name}": v for name, v in zip(names, row.get("iou") or [], strict=False)}}
+        for row in state["missions"]
+    ]
+    return _csv(columns, rows)
 
 
 class RunFolder:
@@ -147,11 +172,7 @@ class RunFolder:
         if resume:
             stored = cls.stored_config(root)
             if config is not None:
-                if config.threads == 0:
-                    config = replace(config, threads=stored.threads)
-                if config.precision == "auto":
-                    config = replace(config, precision=stored.precision)
-                if config.to_dict() != stored.to_dict():
+                if not cls.same_run(config, stored):
                     raise RunFolderError(
                         f"the options differ from the run's config.toml in {root}; resume "
                         "without changing them (or start a new run folder)"
@@ -210,6 +231,17 @@ class RunFolder:
             raise RunFolderError(str(err)) from None
 
     @staticmethod
+    def same_run(config: CampaignConfig, stored: CampaignConfig) -> bool:
+        """Whether resuming a run stored with ``stored`` under ``config`` continues it: the
+        same config, where ``threads`` 0 and ``precision`` ``auto`` match the values the run
+        resolved them to when it started."""
+        if config.threads == 0:
+            config = replace(config, threads=stored.threads)
+        if config.precision == "auto":
+            config = replace(config, precision=stored.precision)
+        return config.to_dict() == stored.to_dict()
+
+    @staticmethod
     def stored_config(root: str | os.PathLike) -> CampaignConfig:
         """The config of an existing run folder (read only)."""
         root = Path(root)
@@ -247,7 +279,7 @@ class RunFolder:
         # The checksum turns a flipped digit (a bad disk) into an error, not a wrong metric.
         text = json.dumps({**state, "sha256": _digest(state)}, indent=1)
         write_atomic(self.root / "state.json", text)
-        write_atomic(self.root / "metrics.csv", _csv(METRICS_COLUMNS, state["missions"]))
+        write_atomic(self.root / "metrics.csv", _metrics_csv(state))
         write_atomic(self.root / "timings.csv", _csv(TIMING_COLUMNS, state["missions"]))
 
     @property
@@ -321,6 +353,11 @@ class RunFolder:
     def save_arrays(self, kind: str, mission: int, **arrays: np.ndarray) -> Path:
         path = self.path(kind, mission, ".npz")
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays))
+
+    def save_history(self, mission: int, records: list[dict]) -> Path:
+        """Mission ``mission``'s re-training curve: one row of :data:`HISTORY_COLUMNS` per
+        epoch."""
+        return write_atomic(self.path("history", mission, ".csv"), _csv(HISTORY_COLUMNS, records))
 
     def load_arrays(self, kind: str, mission: int) -> dict[str, np.ndarray]:
         return read_arrays(self.path(kind, mission, ".npz"))

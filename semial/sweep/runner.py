@@ -43,11 +43,20 @@ from rich.live import Live
 from rich.table import Table
 
 from semial.campaign.config import CampaignConfig
-from semial.config_io import to_plain, write_toml_atomic
+from semial.campaign.tracking import read_status
+from semial.config_io import flatten, to_plain, write_toml_atomic
 from semial.sweep.spec import SweepSpec
 from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
 
-__all__ = ["MARKER", "SweepResult", "TrialStatus", "run_sweep", "trial_status"]
+__all__ = [
+    "MARKER",
+    "RESULTS",
+    "SweepResult",
+    "TrialStatus",
+    "run_sweep",
+    "trial_status",
+    "write_results",
+]
 
 MARKER = "sweep.toml"
 """The file that makes a folder a sweep folder (the spec as read)."""
@@ -70,6 +79,12 @@ class TrialStatus:
     """Wall time of its completed missions."""
     error: str | None
     """Last line of error.txt, when the trial failed."""
+    phase: str | None = None
+    """The phase its status.json last named (flying, training...; None: none yet)."""
+    eta_s: float | None = None
+    """Seconds left by its status.json (None: not known yet)."""
+    updated: str | None = None
+    """When its status.json was written (a killed trial's stays as it was)."""
 
     @property
     def finished(self) -> bool:
@@ -99,6 +114,7 @@ def trial_status(folder: Path, name: str, total: int) -> TrialStatus:
     if (folder / "error.txt").is_file():
         lines = (folder / "error.txt").read_text().strip().splitlines()
         error = lines[-1] if lines else "failed"
+    status = read_status(folder) or {}
     return TrialStatus(
         name=name,
         done=len(rows),
@@ -106,6 +122,9 @@ def trial_status(folder: Path, name: str, total: int) -> TrialStatus:
         miou=rows[-1]["miou"] if rows else None,
         wall_time_s=sum(r.get("wall_time_s", 0.0) for r in rows),
         error=error,
+        phase=status.get("phase"),
+        eta_s=status.get("eta_s"),
+        updated=status.get("updated"),
     )
 
 
@@ -117,7 +136,9 @@ def sweep_status(spec: SweepSpec, out: Path) -> list[TrialStatus]:
 
 def status_lines(statuses: list[TrialStatus]) -> list[str]:
     """One line per trial: name, missions done of total, last mIoU, wall time, and
-    whether it would run, resume, or is finished (or failed, with its error)."""
+    whether it would run, resume, or is finished (or failed, with its error); for an
+    unfinished one, the phase its status.json last named, when, and the time it estimated
+    was left."""
     width = max((len(s.name) for s in statuses), default=5)
     lines = []
     for s in statuses:
@@ -127,12 +148,58 @@ def status_lines(statuses: list[TrialStatus]) -> list[str]:
             state = f"failed: {s.error}"
         else:
             state = "would resume" if s.done else "would run"
+        if not s.finished and s.phase is not None:
+            state += f" (last: {s.phase} at {s.updated}{_eta_text(s.eta_s, ', ')})"
         miou = "-" if s.miou is None else f"{s.miou:.3f}"
         lines.append(
             f"{s.name:<{width}}  {s.done}/{s.total} missions  mIoU {miou}  "
             f"{s.wall_time_s / 60:.0f} min  {state}"
         )
     return lines
+
+
+RESULTS = "results.csv"
+"""The sweep folder's table of every trial's missions (:func:`write_results`)."""
+
+
+def write_results(spec: SweepSpec, out: str | os.PathLike) -> Path:
+    """Write ``out/results.csv``: one row per completed mission of every trial, with the
+    trial's name, the config keys that differ between the trials (the swept ones, dotted:
+    ``mission.budget_s``), then its metrics.csv's columns (per-class IoU included).
+    Returns its path."""
+    import csv
+    import io
+
+    flats = {t.name: flatten(t.config.to_dict()) for t in spec.trials}
+    keys = sorted({k for flat in flats.values() for k in flat})
+
+    def shown(value) -> str:
+        return value if isinstance(value, str) else json.dumps(value)
+
+    swept = [k for k in keys if len({shown(f.get(k)) for f in flats.values()}) > 1]
+    rows: list[dict] = []
+    metric_columns: dict[str, None] = {}  # in order of first appearance
+    for t in spec.trials:
+        path = Path(out) / t.name / "metrics.csv"
+        if not path.is_file():
+            continue
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                metric_columns.update(dict.fromkeys(row))
+                setting = {k: shown(flats[t.name].get(k)) for k in swept}
+                rows.append({"trial": t.name, **setting, **row})
+    columns = ["trial", *swept, *(c for c in metric_columns if c not in swept)]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    path = Path(out) / RESULTS
+    write_atomic(path, buf.getvalue())
+    return path
+
+
+def _eta_text(eta_s: float | None, prefix: str = "") -> str:
+    return "" if eta_s is None else f"{prefix}{eta_s / 60:.0f} min left"
 
 
 def _prepare(config_data: dict, device: str) -> str:
@@ -154,11 +221,47 @@ def _prepare(config_data: dict, device: str) -> str:
     return str(path)
 
 
-def _run_trial(config_data: dict, folder: str, device: str) -> str:
+def _alive(process: tuple[int, float]) -> bool:
+    """Whether the process (pid, start time) still runs (not gone, not a zombie, and not a
+    later process that reuses its pid)."""
+    import psutil
+
+    pid, started = process
+    try:
+        p = psutil.Process(pid)
+        return p.create_time() == started and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def watch_driver(driver: tuple[int, float], poll_s: float = 1.0, exit=os._exit):
+    """In a trial's worker on the driver's machine: end the worker (``exit(3)``) as soon as
+    the driver (pid, start time) is gone. A killed driver's local Ray instance otherwise
+    lets its workers run on, unwatched, for a minute or two, holding their run folders'
+    locks so that a rerun waits for them; the trial resumes from its run folder as after
+    any kill. Returns the (daemon) watching thread."""
+    import threading
+
+    def watch() -> None:
+        while _alive(driver):
+            time.sleep(poll_s)
+        exit(3)
+
+    thread = threading.Thread(target=watch, name="watch-driver", daemon=True)
+    thread.start()
+    return thread
+
+
+def _run_trial(
+    config_data: dict, folder: str, device: str, driver: tuple[int, float] | None = None
+) -> str:
     """Run or resume one trial on ``device``; returns "done" or the error (also written to
-    error.txt)."""
+    error.txt). ``driver``: the driver's (pid, start time) when it shares this machine
+    (a local Ray instance): the worker ends with it (:func:`watch_driver`)."""
     from semial.campaign import run_campaign
 
+    if driver is not None:
+        watch_driver(driver)
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
     try:
@@ -178,17 +281,21 @@ def _run_trial(config_data: dict, folder: str, device: str) -> str:
 
 def _table(statuses: list[TrialStatus], started: dict[str, float], state: dict[str, str]):
     table = Table(box=None, pad_edge=False)
-    for column in ("trial", "state", "missions", "mIoU", "elapsed"):
+    for column in ("trial", "state", "missions", "mIoU", "elapsed", "eta"):
         table.add_column(column)
     now = time.time()
     for s in statuses:
         elapsed = now - started[s.name] if s.name in started else 0.0
+        shown = state.get(s.name, "waiting")
+        if shown == "running" and s.phase is not None:
+            shown = f"{s.phase} (mission {min(s.done, s.total - 1)})"
         table.add_row(
             s.name,
-            state.get(s.name, "waiting"),
+            shown,
             f"{s.done}/{s.total}",
             "" if s.miou is None else f"{s.miou:.3f}",
             f"{elapsed:.0f} s" if elapsed else "",
+            _eta_text(s.eta_s) if shown not in ("done", "failed", "waiting") else "",
         )
     return table
 
@@ -233,7 +340,7 @@ def _check_trial_configs(spec: SweepSpec, out: Path) -> None:
         t.name
         for t in spec.trials
         if (out / t.name / RUN_MARKER).is_file()
-        and RunFolder.stored_config(out / t.name).to_dict() != t.config.to_dict()
+        and not RunFolder.same_run(t.config, RunFolder.stored_config(out / t.name))
     ]
     if changed:
         raise OutputError(
@@ -287,10 +394,55 @@ def _stop_ray(ray, session: Path | None) -> None:
     ray.shutdown()
     if session is None:
         return
+    _remove_session(session)
+
+
+def _remove_session(session: Path) -> None:
     shutil.rmtree(session, ignore_errors=True)
     latest = session.parent / "session_latest"
     if latest.is_symlink() and not latest.exists():
         latest.unlink(missing_ok=True)
+
+
+SESSION_FILE = ".ray-session"
+"""In a sweep folder while its driver runs a local Ray instance: that instance's session
+folder, so that the next driver can end what a killed one left."""
+
+
+def _end_stale_instance(out: Path) -> None:
+    """End the local Ray instance a killed driver of the sweep folder ``out`` left: its
+    processes (those whose command line names its session folder: the GCS, raylet, log
+    monitor, and their children, the agents and workers), which Ray otherwise lets run for
+    a minute or two, and its session folder. Only the instance ``out/.ray-session`` names
+    is touched, and only by the driver holding the folder's lock (no other driver of it
+    runs)."""
+    import psutil
+
+    marker = out / SESSION_FILE
+    try:
+        session = Path(marker.read_text().strip())
+    except OSError:
+        return
+    if not session.name.startswith("session_") or session.parent.name != "ray":
+        marker.unlink(missing_ok=True)  # not a session folder of Ray's: never touch it
+        return
+    found: list[psutil.Process] = []
+    for proc in psutil.process_iter(["cmdline"]):
+        if any(str(session) in arg for arg in proc.info["cmdline"] or ()):
+            found.append(proc)
+    for proc in list(found):
+        try:
+            found += proc.children(recursive=True)
+        except psutil.NoSuchProcess:
+            continue
+    for proc in found:
+        try:
+            proc.kill()
+        except psutil.NoSuchProcess:
+            continue
+    psutil.wait_procs(found, timeout=10)
+    _remove_session(session)
+    marker.unlink(missing_ok=True)
 
 
 def run_sweep(
@@ -331,10 +483,12 @@ def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | Non
     todo = [t for t, s in zip(spec.trials, statuses(), strict=True) if not s.finished]
     todo.sort(key=lambda t: not (folders[t.name] / "config.toml").is_file())
     if todo:
-        _run_on_ray(spec, todo, folders, statuses, address, console)
+        _run_on_ray(spec, out, todo, folders, statuses, address, console)
     final = statuses()
     _summary(final, console)
     done = [folders[s.name] for s in final if s.done > 0]
+    if done and (todo or not (out / RESULTS).is_file()):
+        console.log(f"results: {write_results(spec, out)}")
     if done and (todo or not (out / "report" / "report.md").is_file()):
         from semial.campaign.report import write_report
 
@@ -343,8 +497,12 @@ def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | Non
     return SweepResult(out, tuple(final))
 
 
-def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
+def _run_on_ray(spec, out, todo, folders, statuses, address, console) -> None:
+    if address is None:
+        _end_stale_instance(out)
     ray, session = _start_ray(address, console)
+    if session is not None:
+        write_atomic(out / SESSION_FILE, str(session))
     try:
         resources = dict(num_cpus=spec.cpus_per_trial, num_gpus=spec.gpus_per_trial)
         prepare = ray.remote(max_retries=MAX_RETRIES)(_prepare).options(**resources)
@@ -366,8 +524,13 @@ def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
                 console.log(f"preparing failed: {err}")
         started: dict[str, float] = {}
         state = {t.name: "waiting" for t in todo}
+        driver = None
+        if session is not None:  # a local instance: its workers share this machine
+            import psutil
+
+            driver = (os.getpid(), psutil.Process().create_time())
         refs = {
-            trial.remote(t.config.to_dict(), str(folders[t.name]), spec.device): t.name
+            trial.remote(t.config.to_dict(), str(folders[t.name]), spec.device, driver): t.name
             for t in todo
         }
         pending = list(refs)
@@ -391,6 +554,7 @@ def _run_on_ray(spec, todo, folders, statuses, address, console) -> None:
                 live.update(table())
     finally:
         _stop_ray(ray, session)
+        (out / SESSION_FILE).unlink(missing_ok=True)
 
 
 def _summary(final: list[TrialStatus], console: Console) -> None:

@@ -45,7 +45,7 @@ from semial.campaign.config import (
     merge_overrides,
     with_overrides,
 )
-from semial.config_io import ConfigError, load_toml
+from semial.config_io import ConfigError, flatten, load_toml
 from semial.model.device import DEVICE_CHOICES, is_device_spec
 
 __all__ = ["SweepSpec", "Trial", "load_spec", "parse_spec"]
@@ -134,13 +134,13 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
     if not isinstance(variants, list) or not variants:
         raise ConfigError(f"{where}: [[variants]] must be a non-empty list of tables")
     axes = []
-    for key, values in _flatten(grid).items():
+    for key, values in flatten(grid).items():
         if not isinstance(values, list) or not values:
             raise ConfigError(
                 f"{where}: grid.{key} must be a non-empty list of values, got {values!r}"
             )
         axes.append([(key, v) for v in values])
-    if "threads" in _flatten(fixed) or "threads" in _flatten(grid):
+    if "threads" in flatten(fixed) or "threads" in flatten(grid):
         raise ConfigError(f"{where}: set cpus_per_trial instead of threads (they are the same)")
     _refuse_overlap(where, "[set]", fixed, grid)
 
@@ -184,7 +184,7 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
 
 def _refuse_overlap(where: str, table: str, fixed: dict, grid: dict) -> None:
     """A key set in ``table`` and also a grid axis would be silently overridden: refuse."""
-    both = sorted((set(_flatten(fixed)) - {"name"}) & set(_flatten(grid)))
+    both = sorted((set(flatten(fixed)) - {"name"}) & set(flatten(grid)))
     if both:
         raise ConfigError(
             f"{where}: {', '.join(both)} is set both in {table} and in [grid], and the grid "
@@ -224,19 +224,6 @@ def _absolute_paths(config: CampaignConfig) -> CampaignConfig:
         weights=None if weights is None else absolute(weights),
     )
     return replace(config, scene=absolute(config.scene), pretrain=pretrain)
-
-
-def _flatten(table: dict, prefix: str = "") -> dict:
-    """Nested tables -> dotted keys (``{"mission": {"budget_s": [..]}}`` and
-    ``{"mission.budget_s": [..]}`` are the same grid axis)."""
-    out = {}
-    for key, value in table.items():
-        full = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{full}."))
-        else:
-            out[full] = value
-    return out
 
 
 def load_spec(path: str | Path) -> SweepSpec:

@@ -28,6 +28,7 @@ pass then stops at the first trained block.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -405,8 +406,12 @@ def train(
     config: TrainConfig = TrainConfig(),  # noqa: B008 (frozen, so a shared default is safe)
     *,
     progress: bool = True,
+    on_epoch: Callable[[EpochRecord, int], None] | None = None,
 ) -> TrainResult:
     """Train ``model`` in place on ``train_set``; returns what happened.
+
+    ``on_epoch(record, total_steps)`` is called after each epoch (its loss, validation
+    mIoU and learning rate; ``total_steps`` the step budget) for loggers and progress.
 
     Runs on the model's device (move the model there first, e.g. ``load_checkpoint(...,
     device=...)``). With a validation set, the weights of the epoch with the best
@@ -519,6 +524,8 @@ def train(
                 if stopper.update(miou):
                     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             history.append(EpochRecord(epoch, mean_loss, miou, lrs[-1]))
+            if on_epoch is not None:
+                on_epoch(history[-1], total_steps)
             text = f"epoch {epoch + 1} loss {mean_loss:.3f} val mIoU {miou:.3f}"
             bar.update(task, description=text)
             if config.warmup_without_stopping and epoch + 1 <= warmup_epochs:

@@ -13,7 +13,13 @@ import time
 import pytest
 import torch
 
-from semial.campaign import RunFolderError, campaign_preset, run_campaign, with_overrides
+from semial.campaign import (
+    CampaignCallback,
+    RunFolderError,
+    campaign_preset,
+    run_campaign,
+    with_overrides,
+)
 from semial.config_io import ConfigError
 
 pytestmark = pytest.mark.slow  # end-to-end campaigns: the full tier
@@ -30,6 +36,32 @@ def read_rows(run):
         return list(csv.DictReader(f))
 
 
+class Recorder(CampaignCallback):
+    """What a campaign hands a logger of its own."""
+
+    def __init__(self):
+        self.calls = []
+
+    def on_start(self, config, classes, first_mission):
+        self.calls.append(("start", first_mission))
+
+    def on_phase(self, mission, phase):
+        self.calls.append(("phase", mission, phase))
+
+    def on_train_epoch(self, mission, record, total_steps):
+        self.calls.append(("epoch", mission, record.epoch, total_steps))
+
+    def on_mission_end(self, row, result, examples):
+        self.calls.append(("end", row["mission"], row["miou"], result.epochs_run, examples))
+
+    def on_end(self, error):
+        self.calls.append(("stop", error))
+
+
+SMOKE_CALLS = Recorder()
+"""The hooks the module's smoke run called (test_a_run_tells_its_loggers_every_step)."""
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     # One torch thread here and in the subprocesses below (the config's ``threads``): float
@@ -37,9 +69,76 @@ def smoke_run(tmp_path_factory):
     # killed-and-resumed one.
     out = tmp_path_factory.mktemp("runs") / "smoke"
     threads = torch.get_num_threads()
-    result = run_campaign(smoke(threads=1), out, progress=False)
+    result = run_campaign(smoke(threads=1), out, progress=False, callbacks=[SMOKE_CALLS])
     assert torch.get_num_threads() == threads  # the run's count is restored afterwards
     return out, result
+
+
+def read_events(logdir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(logdir), size_guidance={"scalars": 0, "images": 0})
+    events.Reload()
+    return events
+
+
+def test_a_run_tells_its_loggers_every_step(smoke_run):
+    from semial.campaign.tracking import PHASES, read_status
+
+    out, result = smoke_run
+    calls = SMOKE_CALLS.calls
+    assert calls[0] == ("start", 0) and calls[-1] == ("stop", None)
+    for m in (0, 1):
+        assert [c[2] for c in calls if c[:2] == ("phase", m)] == list(PHASES[1:])
+        end = next(c for c in calls if c[:2] == ("end", m))
+        assert end[2] == result.rows[m]["miou"]
+        epochs = [c for c in calls if c[:2] == ("epoch", m)]
+        assert [c[2] for c in epochs] == list(range(end[3]))  # every epoch, in order
+        assert all(c[3] == 40 for c in epochs)  # the smoke preset's step budget
+        assert end[4] is not None and end[4].prediction.shape == end[4].truth.shape
+    # TensorBoard holds what metrics.csv holds; log.txt every phase; status.json the end.
+    rows = read_rows(out)
+    events = read_events(out / "tensorboard")
+    assert [round(e.value, 5) for e in events.Scalars("metrics/miou")] == [
+        float(r["miou"]) for r in rows
+    ]
+    names = json.loads((out / "state.json").read_text())["class_names"]
+    assert {f"iou/{n}" for n in names} <= set(events.Tags()["scalars"])
+    for m in (0, 1):  # history/mission_XX.csv: the re-training curve TensorBoard shows
+        with open(out / "history" / f"mission_{m:02d}.csv", newline="") as f:
+            history = list(csv.DictReader(f))
+        curve = [round(e.value, 4) for e in events.Scalars(f"retrain/loss_mission_{m}")]
+        assert [round(float(r["train_loss"]), 4) for r in history] == curve
+    log = (out / "log.txt").read_text()
+    assert "session: start" in log and "mission 1: re-fusing" in log
+    assert log.rstrip().endswith("session: end")
+    status = read_status(out)
+    assert (status["phase"], status["missions_done"], status["eta_s"]) == ("finished", 2, 0)
+
+
+def test_a_failing_logger_never_hides_what_stopped_the_run(tmp_path):
+    class Broken(CampaignCallback):
+        def on_phase(self, mission, phase):
+            raise ValueError(f"stopped while {phase}")
+
+        def on_end(self, error):
+            raise RuntimeError("the logger's own failure")
+
+    from semial.campaign.tracking import read_status
+
+    with pytest.raises(ValueError, match="stopped while flying"):
+        run_campaign(smoke(threads=1), tmp_path / "run", progress=False, callbacks=[Broken()])
+    # The loggers before it were told: status.json and log.txt say what stopped the run.
+    assert read_status(tmp_path / "run")["detail"] == "ValueError: stopped while flying"
+    assert "session: stopped by ValueError" in (tmp_path / "run" / "log.txt").read_text()
+
+
+def test_metrics_csv_holds_the_per_class_iou_of_state_json(smoke_run):
+    out, _ = smoke_run
+    state = json.loads((out / "state.json").read_text())
+    for row, stored in zip(read_rows(out), state["missions"], strict=True):
+        for name, value in zip(state["class_names"], stored["iou"], strict=True):
+            assert row[f"iou_{name}"] == ("" if value is None else str(value))
 
 
 def test_smoke_campaign_writes_two_plausible_rows(smoke_run):
@@ -171,6 +270,10 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     assert [(s["first_mission"], s["threads"]) for s in sessions] == [(0, 1), (0, 1), (1, 1)]
     assert [s["device"] for s in sessions] == ["cpu"] * 3  # auto without CUDA
     assert "threads = 1" in (out / "config.toml").read_text()
+    # Each mission is logged once, after its commit, however often it was begun.
+    assert [e.step for e in read_events(out / "tensorboard").Scalars("metrics/miou")] == [0, 1]
+    log = (out / "log.txt").read_text()
+    assert log.count("session: start") == 2 and log.count("session: resume at mission 1") == 1
 
 
 @pytest.mark.parametrize(
@@ -280,7 +383,7 @@ def clicks_run(tmp_path_factory):
 
 def test_the_cost_model_totals_on_smoke_campaigns(smoke_run, clicks_run):
     header = (smoke_run[0] / "metrics.csv").read_text().splitlines()[0]
-    assert header.endswith(",flight_time_s,human_clicks,human_seconds")
+    assert ",flight_time_s,human_clicks,human_seconds,iou_" in header
     for row in read_rows(smoke_run[0]):  # semi: 2.4 s per sparse human pixel
         assert int(row["human_clicks"]) == 0
         assert float(row["human_seconds"]) == pytest.approx(2.4 * int(row["human_pixels"]))

@@ -198,6 +198,7 @@ def test_resume_drops_what_a_cut_off_mission_left(run):
     for m in (0, 1):  # mission 0 is committed, mission 1 was killed after writing these
         for kind in ("checkpoints", "maps", "paths", "labels"):
             run.save_arrays(kind, m, x=np.full(2, m))
+        run.save_history(m, [{"epoch": 0, "train_loss": 1.0, "val_miou": 0.5, "lr": 1e-3}])
         store.add(m, "waypoint", *frame)
     (run.root / "checkpoints" / "warmup.pt").write_bytes(b"the self strategy's warm-up")
     (run.root / "maps" / ".mission_01.npz.k2j.tmp").write_bytes(b"half a map")
@@ -215,6 +216,8 @@ def test_resume_drops_what_a_cut_off_mission_left(run):
         "frames",
         "frames/mission_00",
         "frames/mission_00/0000.npz",
+        "history",
+        "history/mission_00.csv",
         "labels",
         "labels/mission_00.npz",
         "maps",
@@ -226,6 +229,20 @@ def test_resume_drops_what_a_cut_off_mission_left(run):
         "timings.csv",
     ]
     np.testing.assert_array_equal(resumed.load_arrays("maps", 0)["x"], [0, 0])
+
+
+def test_the_training_history_is_one_csv_row_per_epoch(run):
+    records = [
+        {"epoch": 0, "train_loss": 1.25, "val_miou": float("nan"), "lr": 0.001},
+        {"epoch": 1, "train_loss": 0.75, "val_miou": 0.5, "lr": 0.0001},
+    ]
+    path = run.save_history(2, records)
+    assert path == run.root / "history" / "mission_02.csv"
+    assert path.read_text().splitlines() == [
+        "epoch,train_loss,val_miou,lr",
+        "0,1.25,nan,0.001",
+        "1,0.75,0.5,0.0001",
+    ]
 
 
 def test_damaged_arrays_are_named(run):

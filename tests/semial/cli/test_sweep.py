@@ -38,3 +38,21 @@ def test_dry_run_lists_every_trial_and_changes_nothing(tmp_path):
     missing = tmp_path / "none"
     assert semial_cli("sweep", spec, "--out", missing, "--dry-run").exit_code == 0
     assert not missing.exists()
+
+
+def test_dry_run_names_the_phase_an_unfinished_trial_last_reported(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "sweep"
+    (out / "seed0").mkdir(parents=True)
+    rows = [{"mission": 0, "miou": 0.25, "wall_time_s": 600.0}]
+    (out / "seed0" / "state.json").write_text(json.dumps({"missions": rows}))
+    status = {"phase": "training", "updated": "2026-12-23T22:10:00+00:00", "eta_s": 1800}
+    (out / "seed0" / "status.json").write_text(json.dumps(status))
+    result = semial_cli("sweep", spec, "--out", out, "--dry-run")
+    assert result.exit_code == 0, result.output
+    line = result.stdout.splitlines()[0]
+    assert line.endswith(
+        "1/2 missions  mIoU 0.250  10 min  would resume "
+        "(last: training at 2026-12-23T22:10:00+00:00, 30 min left)"
+    ), line

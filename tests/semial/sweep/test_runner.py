@@ -79,6 +79,26 @@ def test_a_sweep_of_another_spec_is_refused(grid_sweep):
     assert listing(out) == before
 
 
+def test_results_csv_has_every_mission_with_the_swept_keys(grid_sweep):
+    import csv
+
+    out, _ = grid_sweep
+    with open(out / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    header = list(rows[0])
+    assert header[:4] == ["trial", "planner", "seed", "mission"]  # swept keys, then metrics
+    assert "miou" in header and any(c.startswith("iou_") for c in header)
+    names = ["coverage-seed0", "coverage-seed1", "frontier-seed0", "frontier-seed1"]
+    assert [r["trial"] for r in rows] == names  # one mission each
+    assert [(r["planner"], r["seed"]) for r in rows] == [
+        ("coverage", "0"), ("coverage", "1"), ("frontier", "0"), ("frontier", "1")
+    ]  # fmt: skip
+    for r in rows:
+        with open(out / r["trial"] / "metrics.csv", newline="") as f:
+            (metrics,) = list(csv.DictReader(f))
+        assert {c: r[c] for c in metrics} == metrics  # planner and seed among them
+
+
 def test_a_spec_that_adds_grid_values_continues_the_sweep(grid_sweep, tmp_path):
     import shutil
 
@@ -111,6 +131,20 @@ def test_trials_run_by_an_older_preset_are_refused(grid_sweep, monkeypatch):
     with pytest.raises(OutputError, match="4 trial folder.s. in .* another config"):
         run_sweep(parse_spec(GRID), out)
     assert listing(out) == before
+
+
+def test_a_preset_with_precision_auto_resumes_its_trials(grid_sweep, monkeypatch):
+    # A trial stores what "auto" resolved to (float32 here); the spec still says "auto".
+    from dataclasses import replace
+
+    from semial.campaign.config import PRESETS
+
+    out, _ = grid_sweep
+    before = listing(out)
+    monkeypatch.setitem(PRESETS, "smoke", replace(PRESETS["smoke"], precision="auto"))
+    result = run_sweep(parse_spec(GRID), out)
+    assert not result.failed and len(result.trials) == 4
+    assert listing(out) == before  # every trial was finished: none ran again
 
 
 def test_a_second_driver_of_a_sweep_folder_is_refused(grid_sweep):
@@ -191,10 +225,34 @@ def test_a_killed_driver_reruns_to_the_uninterrupted_metrics(grid_sweep, tmp_pat
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    killed_at = time.time()
     assert not (out / "frontier-seed0" / "metrics.csv").read_text().splitlines()[1:]
+    # The trial's worker ends with its driver (watch_driver), so its run folder is free at
+    # once, not after the minute or two Ray takes to notice.
+    from sim3d.files import FolderInUseError, FolderLock
+
+    while True:
+        try:
+            FolderLock(out / "frontier-seed0").acquire().release()
+            break
+        except FolderInUseError:
+            assert time.time() - killed_at < 15, "the killed driver's worker runs on"
+            time.sleep(0.2)
+    killed_session = (out / ".ray-session").read_text()  # the killed driver's instance
+    assert Path(killed_session).name.endswith(f"_{proc.pid}")
     subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=900)
     uninterrupted = grid_sweep[0] / "frontier-seed0" / "metrics.csv"
     assert (out / "frontier-seed0" / "metrics.csv").read_bytes() == uninterrupted.read_bytes()
+    # The rerun ended what the killed driver's Ray instance left: processes and folder.
+    import psutil
+
+    assert not Path(killed_session).exists() and not (out / ".ray-session").exists()
+    left = [
+        p
+        for p in psutil.process_iter(["cmdline"])
+        if killed_session in " ".join(p.info["cmdline"] or ())
+    ]
+    assert left == []
 
 
 def test_a_cluster_given_by_address_runs_the_same_trials(grid_sweep, tmp_path):
@@ -211,3 +269,24 @@ def test_a_cluster_given_by_address_runs_the_same_trials(grid_sweep, tmp_path):
     for name in ("frontier-seed0", "frontier-seed1"):
         got = (tmp_path / "out" / name / "metrics.csv").read_bytes()
         assert got == (grid_sweep[0] / name / "metrics.csv").read_bytes()
+
+
+def test_a_trial_worker_ends_when_its_driver_is_gone():
+    import psutil
+
+    from semial.sweep.runner import watch_driver
+
+    me = (os.getpid(), psutil.Process().create_time())
+    exits = []
+    watch_driver(me, poll_s=0.05, exit=exits.append)
+    time.sleep(0.3)
+    assert exits == []  # this process runs: nothing happens
+    driver = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])
+    identity = (driver.pid, psutil.Process(driver.pid).create_time())
+    thread = watch_driver(identity, poll_s=0.05, exit=exits.append)
+    driver.wait()
+    thread.join(timeout=5)
+    assert exits == [3]
+    later = (os.getpid(), me[1] + 1.0)  # a pid now used by a later process: not the driver
+    watch_driver(later, poll_s=0.05, exit=exits.append).join(timeout=5)
+    assert exits == [3, 3]

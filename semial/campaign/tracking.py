@@ -1,0 +1,352 @@
+"""What a campaign tells the world while it runs: hooks for loggers, and the three that
+every run folder gets.
+
+- ``log.txt``: one timestamped line per step (sessions, phases, re-training epochs, the
+  mission's scores), appended across resumes; what the terminal showed, kept.
+- ``status.json``: the phase the run is in, since when, and an estimate of the time left
+  (from the missions done so far); ``semial sweep --dry-run`` and a sweep's live table read
+  it. A killed run leaves its last phase there, with the time it was written.
+- ``tensorboard/``: TensorBoard event files (``tensorboard --logdir runs/study`` compares
+  every trial of a sweep): per mission the scores, per-class IoU, the human labelling
+  effort, the re-training's loss and validation curves and example test images (RGB, truth,
+  prediction, uncertainty); the config as HParams.
+
+Another logger (W&B, MLflow...) subclasses :class:`CampaignCallback` and is passed to
+:func:`semial.campaign.run_campaign` as ``callbacks=[...]``. Missions are logged after they
+are committed, so a mission cut off and redone on resume is logged once; none of these
+files is part of the results (metrics.csv and state.json are). The loggers start once a
+resume has read everything back, so a refused resume leaves every file as it was, and a
+full disk under them is the one-line :class:`sim3d.files.DiskFullError`.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import math
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from semial.config_io import flatten
+from sim3d.classes import ClassTable
+from sim3d.files import disk_full_error, write_atomic
+
+if TYPE_CHECKING:
+    from semial.campaign.config import CampaignConfig
+    from semial.training.trainer import EpochRecord, TrainResult
+
+__all__ = [
+    "PHASES",
+    "CampaignCallback",
+    "Callbacks",
+    "Examples",
+    "LogFile",
+    "StatusFile",
+    "TensorBoardLog",
+    "read_status",
+    "time_left_s",
+]
+
+PHASES = ("starting", "flying", "labelling", "training", "re-fusing", "evaluating")
+"""The phases of a run, in the order a mission goes through them (``starting``: the world,
+the pre-trained model and the baseline before mission 0, or what a resume reads back)."""
+
+STATUS_FILE = "status.json"
+LOG_FILE = "log.txt"
+TENSORBOARD_DIR = "tensorboard"
+
+
+@dataclass(frozen=True)
+class Examples:
+    """Test images shown beside a mission's scores, N of them at the mission camera's size."""
+
+    rgb: np.ndarray
+    """(N, H, W, 3) uint8."""
+    truth: np.ndarray
+    """(N, H, W) uint8 class ids (255: ignore)."""
+    prediction: np.ndarray
+    """(N, H, W) uint8 class ids, the argmax of the MC-averaged probabilities."""
+    uncertainty: np.ndarray
+    """(N, H, W) float32 MC-dropout mutual information, nats."""
+
+
+class CampaignCallback:
+    """Hooks a campaign calls as it goes; override the ones a logger needs (all do nothing
+    here). Set ``wants_examples`` to be handed example test images at each mission's end
+    (they cost one MC inference of two images)."""
+
+    wants_examples = False
+
+    def on_start(self, config: CampaignConfig, classes: ClassTable, first_mission: int) -> None:
+        """A session starts (``first_mission`` 0) or resumes at ``first_mission``."""
+
+    def on_message(self, text: str) -> None:
+        """A line the campaign shows on the terminal."""
+
+    def on_phase(self, mission: int, phase: str) -> None:
+        """Mission ``mission`` enters ``phase`` (one of :data:`PHASES`)."""
+
+    def on_train_epoch(self, mission: int, record: EpochRecord, total_steps: int) -> None:
+        """A re-training epoch of ``mission`` ended (loss, validation mIoU, learning rate)."""
+
+    def on_mission_end(self, row: dict, result: TrainResult, examples: Examples | None) -> None:
+        """Mission ``row["mission"]`` is committed: its metrics row (the cumulative label
+        counts, the scores, ``iou`` per class) and its re-training."""
+
+    def on_end(self, error: BaseException | None) -> None:
+        """The session ends: after its last mission, or by ``error`` (an interrupt too)."""
+
+
+class Callbacks(CampaignCallback):
+    """Several callbacks as one: each hook calls them in order."""
+
+    def __init__(self, callbacks: list[CampaignCallback]) -> None:
+        self.callbacks = list(callbacks)
+
+    @property
+    def wants_examples(self) -> bool:  # type: ignore[override]
+        return any(cb.wants_examples for cb in self.callbacks)
+
+    def on_start(self, config, classes, first_mission) -> None:
+        for cb in self.callbacks:
+            cb.on_start(config, classes, first_mission)
+
+    def on_message(self, text) -> None:
+        for cb in self.callbacks:
+            cb.on_message(text)
+
+    def on_phase(self, mission, phase) -> None:
+        for cb in self.callbacks:
+            cb.on_phase(mission, phase)
+
+    def on_train_epoch(self, mission, record, total_steps) -> None:
+        for cb in self.callbacks:
+            cb.on_train_epoch(mission, record, total_steps)
+
+    def on_mission_end(self, row, result, examples) -> None:
+        for cb in self.callbacks:
+            cb.on_mission_end(row, result, examples)
+
+    def on_end(self, error) -> None:
+        for cb in self.callbacks:
+            cb.on_end(error)
+
+
+def _now() -> str:
+    return datetime.now().astimezone().isoformat(timespec="seconds")
+
+
+class LogFile(CampaignCallback):
+    """Appends timestamped lines to ``root/log.txt`` (one per message, phase, epoch and
+    mission; line-buffered, so a killed run keeps all but the line being written)."""
+
+    def __init__(self, root: Path) -> None:
+        self.path = Path(root) / LOG_FILE
+        self.file = None
+
+    def _write(self, text: str) -> None:
+        try:
+            if self.file is None:
+                self.file = open(self.path, "a", buffering=1, encoding="utf-8")  # noqa: SIM115
+            self.file.write(f"{_now()}  {text}\n")
+        except OSError as err:
+            raise _full_or(err, self.path) from err
+
+    def on_start(self, config, classes, first_mission) -> None:
+        what = "start" if first_mission == 0 else f"resume at mission {first_mission}"
+        self._write(
+            f"session: {what} ({config.preset} preset, {config.planner} planner, "
+            f"{config.labelling.strategy} labels, seed {config.seed}, "
+            f"{config.missions} missions)"
+        )
+
+    def on_message(self, text) -> None:
+        self._write(text)
+
+    def on_phase(self, mission, phase) -> None:
+        self._write(f"mission {mission}: {phase}")
+
+    def on_train_epoch(self, mission, record, total_steps) -> None:
+        self._write(
+            f"mission {mission}: epoch {record.epoch + 1}, loss {record.train_loss:.4f}, "
+            f"val mIoU {record.val_miou:.4f}, lr {record.lr:.2e}"
+        )
+
+    def on_end(self, error) -> None:
+        if self.file is None:  # never started: nothing to close or add
+            return
+        try:
+            if error is not None:
+                self._write(f"session: stopped by {type(error).__name__}: {error}")
+            else:
+                self._write("session: end")
+        finally:
+            self.file.close()
+            self.file = None
+
+
+def time_left_s(mission_seconds: list[float], total: int, into_s: float = 0.0) -> float | None:
+    """Seconds a run of ``total`` missions has left: the missions to go at the mean wall
+    time of those done (``mission_seconds``), less the ``into_s`` seconds the current one
+    has run; None before any mission is done."""
+    if not mission_seconds:
+        return None
+    left = total - len(mission_seconds)
+    return max(0.0, left * float(np.mean(mission_seconds)) - into_s)
+
+
+class StatusFile(CampaignCallback):
+    """Keeps ``root/status.json`` up to date: phase, mission, the missions done and to do,
+    and ``eta_s``, the seconds left by the mean wall time of the missions done in this
+    run (None before the first one ends)."""
+
+    def __init__(self, root: Path, total: int, done_rows: list[dict]) -> None:
+        self.path = Path(root) / STATUS_FILE
+        self.total = total
+        self.mission_seconds = [float(r.get("wall_time_s", 0.0)) for r in done_rows]
+        self.status: dict = {}
+        self.mission_started = time.time()
+
+    def _write(self, **changes) -> None:
+        into = time.time() - self.mission_started
+        eta = time_left_s(self.mission_seconds, self.total, into)
+        self.status.update(changes, updated=_now(), eta_s=eta)
+        if self.status["eta_s"] is not None:
+            self.status["eta_s"] = round(self.status["eta_s"])
+        write_atomic(self.path, json.dumps(self.status, indent=1))
+
+    def on_start(self, config, classes, first_mission) -> None:
+        self.mission_started = time.time()
+        self._write(
+            phase="starting",
+            mission=first_mission,
+            missions_done=first_mission,
+            missions_total=self.total,
+            since=_now(),
+            detail="",
+        )
+
+    def on_phase(self, mission, phase) -> None:
+        if phase == "flying":
+            self.mission_started = time.time()
+        self._write(phase=phase, mission=mission, since=_now(), detail="")
+
+    def on_train_epoch(self, mission, record, total_steps) -> None:
+        self._write(detail=f"epoch {record.epoch + 1}, val mIoU {record.val_miou:.3f}")
+
+    def on_mission_end(self, row, result, examples) -> None:
+        self.mission_seconds.append(float(row.get("wall_time_s", 0.0)))
+        self.mission_started = time.time()
+        self._write(missions_done=row["mission"] + 1, miou=row["miou"], detail="")
+
+    def on_end(self, error) -> None:
+        if not self.status:  # never started
+            return
+        if error is None and self.status.get("missions_done", 0) >= self.total:
+            self._write(phase="finished", since=_now(), detail="")
+        elif error is not None:
+            self._write(phase="stopped", since=_now(), detail=f"{type(error).__name__}: {error}")
+
+
+def _full_or(err: OSError, path: Path) -> OSError:
+    """``err``, or the one-line DiskFullError where it is a full disk."""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return disk_full_error(path.parent, path.name)
+    return err
+
+
+def read_status(root: Path) -> dict | None:
+    """The last ``status.json`` of the run folder ``root`` (None: none, or being replaced)."""
+    try:
+        return json.loads((Path(root) / STATUS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _hparam(value):
+    """A config value as an HParams value (bool, number or string)."""
+    if isinstance(value, bool | int | float | str):
+        return value
+    return json.dumps(value)
+
+
+SCALARS = {
+    "metrics/miou": "miou",
+    "metrics/accuracy": "accuracy",
+    "metrics/ece": "ece",
+    "labels/human_images": "human_images",
+    "labels/human_pixels": "human_pixels",
+    "labels/human_seconds": "human_seconds",
+    "labels/human_clicks": "human_clicks",
+    "labels/pseudo_pixels": "pseudo_pixels",
+    "time/wall_time_s": "wall_time_s",
+    "time/train_time_s": "train_time_s",
+}
+"""TensorBoard tag -> metrics row key; each is logged at step = mission."""
+
+
+class TensorBoardLog(CampaignCallback):
+    """TensorBoard event files in ``root/tensorboard``: at step = mission the
+    :data:`SCALARS`, ``iou/<class>``, ``retrain/loss_mission_M`` and
+    ``retrain/val_miou_mission_M`` at step = epoch, example images
+    (``examples/rgb|truth|prediction|uncertainty``, uncertainty as mutual information /
+    ln K) and, for a new run, the config as HParams with the scores as its metrics."""
+
+    wants_examples = True
+
+    def __init__(self, root: Path) -> None:
+        self.logdir = Path(root) / TENSORBOARD_DIR
+        self.writer = None
+        self.classes: ClassTable | None = None
+
+    def on_start(self, config, classes, first_mission) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+        from torch.utils.tensorboard.summary import hparams
+
+        self.classes = classes
+        try:
+            self.writer = SummaryWriter(str(self.logdir))
+            if first_mission == 0:
+                metrics = {tag: float("nan") for tag in SCALARS if tag.startswith("metrics/")}
+                values = {k: _hparam(v) for k, v in flatten(config.to_dict()).items()}
+                for summary in hparams(values, metrics):
+                    self.writer.file_writer.add_summary(summary)
+        except OSError as err:
+            raise _full_or(err, self.logdir / "events") from err
+
+    def on_mission_end(self, row, result, examples) -> None:
+        try:
+            self._log(row, result, examples)
+        except OSError as err:
+            raise _full_or(err, self.logdir / "events") from err
+
+    def _log(self, row, result, examples) -> None:
+        w, m, classes = self.writer, row["mission"], self.classes
+        for tag, key in SCALARS.items():
+            if row.get(key) is not None:
+                w.add_scalar(tag, float(row[key]), m)
+        for name, value in zip(classes.names, row.get("iou") or [], strict=False):
+            w.add_scalar(f"iou/{name}", math.nan if value is None else float(value), m)
+        for record in result.history:
+            w.add_scalar(f"retrain/loss_mission_{m}", record.train_loss, record.epoch)
+            w.add_scalar(f"retrain/val_miou_mission_{m}", record.val_miou, record.epoch)
+        if examples is not None:
+            w.add_images("examples/rgb", examples.rgb, m, dataformats="NHWC")
+            w.add_images("examples/truth", classes.colourise(examples.truth), m, dataformats="NHWC")
+            w.add_images(
+                "examples/prediction", classes.colourise(examples.prediction), m, dataformats="NHWC"
+            )
+            most = math.log(max(classes.num_classes, 2))  # the mutual information's upper bound
+            scaled = np.clip(examples.uncertainty / most, 0.0, 1.0)
+            w.add_images("examples/uncertainty", scaled[..., None], m, dataformats="NHWC")
+        w.flush()
+
+    def on_end(self, error) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None

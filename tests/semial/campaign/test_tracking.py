@@ -1,0 +1,234 @@
+"""The campaign's loggers on hand-made rows (tests/semial/campaign/test_campaign.py checks
+them on a smoke campaign): log.txt, status.json and TensorBoard event files read back with
+TensorBoard's own reader."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from semial.campaign import campaign_preset
+from semial.campaign.tracking import (
+    PHASES,
+    Callbacks,
+    CampaignCallback,
+    Examples,
+    LogFile,
+    StatusFile,
+    TensorBoardLog,
+    read_status,
+)
+from semial.training.trainer import EpochRecord, TrainResult
+from sim3d.classes import ClassTable
+
+CLASSES = ClassTable(("road", "roof", "tree"), ((128, 128, 128), (200, 0, 0), (0, 160, 0)))
+CONFIG = campaign_preset("smoke")
+
+
+def row(mission: int, miou: float, wall_s: float = 60.0) -> dict:
+    return {
+        "mission": mission,
+        "miou": miou,
+        "accuracy": 0.8,
+        "ece": 0.05,
+        "human_images": 10 * (mission + 1),
+        "human_pixels": 1000 * (mission + 1),
+        "human_seconds": 2400.0 * (mission + 1),
+        "human_clicks": 0,
+        "pseudo_pixels": 0,
+        "wall_time_s": wall_s,
+        "train_time_s": wall_s / 2,
+        "iou": [0.5, None, 0.25],
+    }
+
+
+def result(losses=(1.5, 1.2, 1.1)) -> TrainResult:
+    history = tuple(EpochRecord(e, v, 0.3 + 0.1 * e, 1e-3) for e, v in enumerate(losses))
+    return TrainResult(
+        best_epoch=len(losses) - 1,
+        best_val_miou=0.5,
+        epochs_run=len(losses),
+        steps=10 * len(losses),
+        total_steps=40,
+        stopped_early=True,
+        weight_decay=0.0,
+        lrs=(1e-3,) * 10 * len(losses),
+        history=history,
+    )
+
+
+def examples(n: int = 2) -> Examples:
+    rng = np.random.default_rng(0)
+    return Examples(
+        rgb=rng.integers(0, 256, (n, 8, 8, 3), dtype=np.uint8),
+        truth=rng.integers(0, 3, (n, 8, 8), dtype=np.uint8),
+        prediction=rng.integers(0, 3, (n, 8, 8), dtype=np.uint8),
+        uncertainty=rng.uniform(0, 2.0, (n, 8, 8)).astype(np.float32),
+    )
+
+
+def read_events(logdir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(logdir), size_guidance={"scalars": 0, "images": 0})
+    events.Reload()
+    return events
+
+
+def test_tensorboard_event_files_hold_scores_curves_images_and_hparams(tmp_path):
+    log = TensorBoardLog(tmp_path)
+    log.on_start(CONFIG, CLASSES, 0)
+    log.on_mission_end(row(0, 0.4), result(), examples())
+    log.on_mission_end(row(1, 0.5), result((1.4, 1.0)), examples())
+    log.on_end(None)
+    events = read_events(tmp_path / "tensorboard")
+    assert [(e.step, e.value) for e in events.Scalars("metrics/miou")] == [
+        (0, pytest.approx(0.4)),
+        (1, pytest.approx(0.5)),
+    ]
+    assert [e.value for e in events.Scalars("labels/human_images")] == [10, 20]
+    assert [e.value for e in events.Scalars("iou/road")] == [0.5, 0.5]
+    assert all(math.isnan(e.value) for e in events.Scalars("iou/roof"))  # absent class
+    loss = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/loss_mission_0")]
+    assert loss == [(0, 1.5), (1, 1.2), (2, 1.1)]
+    assert len(events.Scalars("retrain/val_miou_mission_1")) == 2
+    tags = events.Tags()["images"]
+    assert sorted(tags) == [f"examples/{k}" for k in ("prediction", "rgb", "truth", "uncertainty")]
+    assert [e.step for e in events.Images("examples/truth")] == [0, 1]
+
+    from tensorboard.backend.event_processing.plugin_event_accumulator import (
+        EventAccumulator as PluginAccumulator,
+    )
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    plugins = PluginAccumulator(str(tmp_path / "tensorboard"))
+    plugins.Reload()
+    content = plugins.PluginTagToContent("hparams")
+    start = plugin_data_pb2.HParamsPluginData.FromString(
+        content["_hparams_/session_start_info"]
+    ).session_start_info
+    assert start.hparams["planner"].string_value == CONFIG.planner
+    assert start.hparams["mission.budget_s"].number_value == CONFIG.mission.budget_s
+    experiment = plugin_data_pb2.HParamsPluginData.FromString(
+        content["_hparams_/experiment"]
+    ).experiment
+    assert "metrics/miou" in [m.name.tag for m in experiment.metric_infos]
+
+
+def test_a_resumed_run_adds_no_second_hparams_session(tmp_path):
+    for first in (0, 1):
+        log = TensorBoardLog(tmp_path)
+        log.on_start(CONFIG, CLASSES, first)
+        log.on_mission_end(row(first, 0.4 + first / 10), result(), None)
+        log.on_end(None)
+    events = read_events(tmp_path / "tensorboard")  # two event files, one per session
+    assert [e.step for e in events.Scalars("metrics/miou")] == [0, 1]
+    assert events.Tags()["images"] == []  # no examples handed over
+
+
+def test_log_file_has_a_timestamped_line_per_step_across_sessions(tmp_path):
+    for first in (0, 1):
+        log = LogFile(tmp_path)
+        log.on_start(CONFIG, CLASSES, first)
+        for phase in PHASES[1:]:
+            log.on_phase(first, phase)
+        log.on_train_epoch(first, EpochRecord(0, 1.25, 0.5, 1e-3), 40)
+        log.on_message("a message")
+        log.on_end(None if first else KeyboardInterrupt("stopped"))
+    lines = (tmp_path / "log.txt").read_text().splitlines()
+    texts = [line.split("  ", 1)[1] for line in lines]
+    assert texts[0].startswith("session: start (smoke preset")
+    assert texts[1:6] == [f"mission 0: {p}" for p in PHASES[1:]]
+    assert texts[6] == "mission 0: epoch 1, loss 1.2500, val mIoU 0.5000, lr 1.00e-03"
+    assert texts[7:9] == ["a message", "session: stopped by KeyboardInterrupt: stopped"]
+    assert texts[9].startswith("session: resume at mission 1 (smoke preset")
+    assert texts[10] == "mission 1: flying"
+    assert texts[-1] == "session: end"
+    assert all(line[:4].isdigit() for line in lines)  # each starts with its ISO time
+
+
+def test_status_file_names_the_phase_and_estimates_the_time_left(tmp_path, monkeypatch):
+    import semial.campaign.tracking as tracking
+
+    now = [1000.0]
+    monkeypatch.setattr(tracking.time, "time", lambda: now[0])
+    status = StatusFile(tmp_path, total=4, done_rows=[row(0, 0.4, wall_s=600.0)])
+    status.on_start(CONFIG, CLASSES, 1)
+    assert read_status(tmp_path)["phase"] == "starting"
+    status.on_phase(1, "flying")
+    now[0] += 120.0
+    status.on_phase(1, "training")
+    status.on_train_epoch(1, EpochRecord(2, 1.0, 0.512, 1e-3), 40)
+    s = read_status(tmp_path)
+    # 3 missions left at 600 s each, 120 s into the first of them.
+    assert (s["phase"], s["mission"], s["missions_done"], s["eta_s"]) == ("training", 1, 1, 1680)
+    assert s["detail"] == "epoch 3, val mIoU 0.512"
+    now[0] += 480.0
+    status.on_mission_end(row(1, 0.5, wall_s=800.0), result(), None)
+    assert read_status(tmp_path)["eta_s"] == 2 * 700  # the mean of 600 and 800 s
+    status.on_end(RuntimeError("disk full"))
+    s = read_status(tmp_path)
+    assert (s["phase"], s["detail"]) == ("stopped", "RuntimeError: disk full")
+
+
+def test_status_file_of_a_finished_run_and_before_any_mission(tmp_path):
+    status = StatusFile(tmp_path, total=1, done_rows=[])
+    status.on_start(CONFIG, CLASSES, 0)
+    assert read_status(tmp_path)["eta_s"] is None  # nothing to estimate from yet
+    status.on_mission_end(row(0, 0.4), result(), None)
+    status.on_end(None)
+    assert read_status(tmp_path)["phase"] == "finished"
+    assert read_status(tmp_path / "nowhere") is None
+    (tmp_path / "status.json").write_text("{cut")  # being replaced: no status, no error
+    assert read_status(tmp_path) is None
+
+
+def test_callbacks_call_each_hook_in_order_and_ask_for_examples_if_one_does():
+    calls = []
+
+    class Recorder(CampaignCallback):
+        def __init__(self, name):
+            self.name = name
+
+        def on_phase(self, mission, phase):
+            calls.append((self.name, mission, phase))
+
+    both = Callbacks([Recorder("a"), Recorder("b")])
+    both.on_phase(3, "flying")
+    both.on_message("ignored by both")
+    assert calls == [("a", 3, "flying"), ("b", 3, "flying")]
+    assert not both.wants_examples
+    assert Callbacks([Recorder("a"), TensorBoardLog(".")]).wants_examples
+
+
+def test_status_json_is_plain_json(tmp_path):
+    status = StatusFile(tmp_path, total=2, done_rows=[])
+    status.on_start(CONFIG, CLASSES, 0)
+    data = json.loads((tmp_path / "status.json").read_text())
+    assert set(data) == {
+        "phase", "mission", "missions_done", "missions_total", "since", "detail", "updated",
+        "eta_s",
+    }  # fmt: skip
+
+
+def test_loggers_that_never_started_write_nothing_at_the_end(tmp_path):
+    # A resume refused before the loggers start (a damaged file) leaves no file behind.
+    for logger in (LogFile(tmp_path), StatusFile(tmp_path, 2, []), TensorBoardLog(tmp_path)):
+        logger.on_end(RuntimeError("refused"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_under_the_log_is_the_one_line_error(tmp_path, monkeypatch):
+    import builtins
+    import errno
+
+    from sim3d.files import DiskFullError
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    log = LogFile(tmp_path)
+    monkeypatch.setattr(builtins, "open", full)
+    with pytest.raises(DiskFullError, match=f"no space left on the file system of {tmp_path}"):
+        log.on_message("a line")
