@@ -138,12 +138,15 @@ def miou_at_images(images: np.ndarray, miou: np.ndarray, at: np.ndarray) -> np.n
 
 
 def mean_spread(values: np.ndarray, fmt: str = ".3f") -> str:
-    """Mean ± standard deviation over the finite values ("-" when there are none); a sign
-    in ``fmt`` ("+.3f") applies to the mean only."""
+    """Mean ± standard deviation over the finite values ("-" when there are none; the value
+    alone, with "(1 seed)", when there is one: no spread was measured); a sign in ``fmt``
+    ("+.3f") applies to the mean only."""
     values = np.asarray(values, float)
     values = values[np.isfinite(values)]
     if not values.size:
         return "-"
+    if values.size == 1:
+        return f"{values[0]:{fmt}} (1 seed)"
     return f"{values.mean():{fmt}} ± {sample_std(values):{fmt.lstrip('+')}}"
 
 

@@ -174,6 +174,7 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
             human_seconds=per_seed["human_seconds"],
         )
         table["mission"] = np.arange(n, dtype=float) + 1
+        table["lengths"] = {r.root.name: len(r.rows) for r in members}
         table["group"], table["setting"] = members[0].group, members[0].setting
         out[name] = table
     return out
@@ -294,6 +295,13 @@ def _count(value: float) -> str:
     return f"{value:.0f}" if np.isfinite(value) else "-"
 
 
+def _pm(t: dict, key: str, m: int) -> str:
+    """Mean ± spread of ``key`` at mission ``m``; the mean alone for one seed (no spread)."""
+    if len(t["seeds"]) == 1:
+        return f"{t[key][m]:.3f}"
+    return f"{t[key][m]:.3f} ± {t[key + '_std'][m]:.3f}"
+
+
 def _markdown(agg: dict, runs: list[RunRecord]) -> str:
     lines = ["# semial report", "", f"Runs: {', '.join(r.root.name for r in runs)}", ""]
     lines += [
@@ -306,9 +314,18 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
             lines.append(
                 f"| {name} | {m} | {len(t['seeds'])} | {t['human_images'][m]:.1f} | "
                 f"{t['human_pixels'][m]:.0f} | {_count(t['human_clicks'][m])} | "
-                f"{_count(t['human_seconds'][m])} | {t['miou'][m]:.3f} ± {t['miou_std'][m]:.3f} | "
-                f"{t['accuracy'][m]:.3f} ± {t['accuracy_std'][m]:.3f} | {t['ece'][m]:.3f} |"
+                f"{_count(t['human_seconds'][m])} | {_pm(t, 'miou', m)} | "
+                f"{_pm(t, 'accuracy', m)} | {t['ece'][m]:.3f} |"
             )
+    cut = [
+        f"- {name}: missions 0-{len(t['miou']) - 1}, those all {len(t['lengths'])} runs "
+        f"reached ({', '.join(f'{run} has {n}' for run, n in t['lengths'].items())})"
+        for name, t in agg.items()
+        if len(set(t["lengths"].values())) > 1
+    ]
+    if cut:
+        lines += ["", "Groups whose runs completed different numbers of missions are shown "
+                  "to the last mission all of them reached:", *cut]  # fmt: skip
     lines += _class_table(agg, _class_names(runs))
     for setting in sorted({t["setting"] for t in agg.values()}):
         part = {t["group"]: t for t in agg.values() if t["setting"] == setting}

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import typer
 
-__all__ = ["parse_sets", "print_scene_info"]
+__all__ = ["load_scene", "parse_sets", "print_scene_info"]
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -41,3 +42,14 @@ def print_scene_info(scene) -> None:
     typer.echo(f"ignored pixels {100 * scene.ignore_fraction():.1f} %")
     for name, frac in scene.class_fractions().items():
         typer.echo(f"  {name:<16} {100 * frac:5.1f} %")
+
+
+def load_scene(spec: str):
+    """The scene of a folder, or of a recipe name or ``.toml`` recipe (built and cached on
+    first use, as ``campaign --scene`` does); a folder of that name wins."""
+    from sim3d.recipes import available_recipes, resolve_scene
+    from sim3d.scene import Scene
+
+    if not Path(spec).exists() and (spec in available_recipes() or spec.endswith(".toml")):
+        return resolve_scene(spec)
+    return Scene.load(spec)

@@ -17,7 +17,10 @@ def demo(
     """Run the quick campaign on the default target-style town (the source-style
     pre-trained model is built on first use and cached), then write its report.
 
-    An interrupted demo resumes where it stopped; a finished one is only re-reported."""
+    An interrupted demo resumes where it stopped; a finished one is only re-reported.
+
+    Example: semial demo --out runs/demo
+    """
     from semial.campaign import campaign_preset, run_campaign, with_overrides
     from semial.campaign.report import write_report
 

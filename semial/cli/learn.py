@@ -25,7 +25,11 @@ def pretrain(
 ) -> None:
     """Pre-train the network on a source-style town and report the domain gap.
 
-    Unset options take the campaign's PretrainConfig defaults."""
+    Unset options take the campaign's PretrainConfig defaults. A campaign starts from the
+    result with --set pretrain.weights=FILE.
+
+    Example: semial pretrain --preset cpu --out models/cpu.pt
+    """
     from semial.config_io import ConfigError, from_plain, to_plain
     from semial.model import load_checkpoint
     from semial.model.device import resolve_device
@@ -63,15 +67,27 @@ def campaign(
         str | None,
         typer.Option(help="smoke, quick, study, places or paper (semial list presets); quick."),
     ] = None,
-    planner: Annotated[str | None, typer.Option(help="Planner name.")] = None,
-    strategy: Annotated[
-        str | None, typer.Option(help="full, semi, self or clicks (semial list strategies).")
+    planner: Annotated[
+        str | None, typer.Option(help="Planner (semial list planners); default: the preset's.")
     ] = None,
-    scene: Annotated[str | None, typer.Option(help="Scene folder, or recipe (default).")] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed of the run.")] = None,
-    missions: Annotated[int | None, typer.Option(help="Number of missions.")] = None,
-    budget: Annotated[float | None, typer.Option(help="Flight budget per mission, s.")] = None,
-    threads: Annotated[int | None, typer.Option(help="Torch threads (0: all cores).")] = None,
+    strategy: Annotated[
+        str | None, typer.Option(help="full, semi, self or clicks; default: the preset's.")
+    ] = None,
+    scene: Annotated[
+        str | None, typer.Option(help="Scene folder or recipe; default: the preset's.")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed of the run; default: the preset's.")
+    ] = None,
+    missions: Annotated[
+        int | None, typer.Option(help="Number of missions; default: the preset's.")
+    ] = None,
+    budget: Annotated[
+        float | None, typer.Option(help="Flight budget per mission, s; default: the preset's.")
+    ] = None,
+    threads: Annotated[
+        int | None, typer.Option(help="Torch threads (0: all cores); default: the preset's.")
+    ] = None,
     device: Annotated[
         str, typer.Option(help="auto, cpu, cuda or cuda:N (this session's; a resume may move).")
     ] = "auto",
@@ -83,13 +99,21 @@ def campaign(
     force: Annotated[bool, typer.Option(help="Replace an existing run folder.")] = False,
     viz: Annotated[bool, typer.Option(help="Stream the missions to a meshcat viewer.")] = False,
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
+    tensorboard: Annotated[
+        bool, typer.Option(help="Write TensorBoard event files into OUT/tensorboard.")
+    ] = True,
     print_config: Annotated[
         bool, typer.Option(help="Print the resolved config as TOML and exit; nothing runs.")
     ] = False,
 ) -> None:
     """Run a campaign of missions with re-training and evaluation (the main job).
 
+    The run folder gets log.txt, status.json and TensorBoard event files
+    (tensorboard --logdir OUT).
+
     Example: semial campaign --preset study --planner coverage --seed 1 --out runs/cov1
+
+    Unset options take the preset's values; --print-config shows them all.
     """
     from semial.campaign import campaign_preset, run_campaign, with_overrides
     from semial.campaign.config import merge_overrides
@@ -139,6 +163,7 @@ def campaign(
         progress=not quiet,
         on_waypoint=on_waypoint,
         device=device,
+        tensorboard=tensorboard,
     )
     typer.echo(f"run folder: {result.run}")
     for row in result.rows:
@@ -198,7 +223,10 @@ def report(
     ] = False,
 ) -> None:
     """Learning curves, flown paths and a markdown table of one or more runs; of deployment
-    sequences (semial sequence), their accuracy matrices and transfer measures."""
+    sequences (semial sequence), their accuracy matrices and transfer measures.
+
+    Example: semial report runs/study/*-seed? --out reports/study
+    """
     from semial.campaign.report import write_report
     from semial.campaign.sequence_report import is_sequence_folder, write_sequence_report
 
@@ -219,7 +247,10 @@ def viz(
     force: Annotated[bool, typer.Option(help="Replace an existing HTML file.")] = False,
 ) -> None:
     """Write one self-contained meshcat HTML file of a run (scene, paths, final map, and
-    with strategy clicks each mission's answered segments, coloured by class)."""
+    with strategy clicks each mission's answered segments, coloured by class).
+
+    Example: semial viz runs/demo --html runs/demo.html
+    """
     from semial.viz import export_run_html
 
     path = export_run_html(run, html, mode, force=force)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semial.cli.common import print_scene_info
+from semial.cli.common import load_scene, print_scene_info
 from semial.cli.scene_import import import_app
 
 app = typer.Typer(help="Build, import, inspect and render scenes.", no_args_is_help=True)
@@ -36,7 +36,10 @@ def build_town(
     gsd: Annotated[float, typer.Option(help="Ground sample distance, m/px.")] = 0.3,
     force: Annotated[bool, typer.Option(help="Replace an existing scene folder.")] = False,
 ) -> None:
-    """Generate a procedural town and save it as a scene folder."""
+    """Generate a procedural town and save it as a scene folder.
+
+    Example: semial scene build town --seed 0 --size 300 --style target --out scenes_out/town
+    """
     from sim3d.files import check_output_folder
     from sim3d.scene import SceneError
     from sim3d.town import TownConfig
@@ -53,16 +56,19 @@ def build_town(
 
 
 @app.command("info")
-def info(folder: Annotated[Path, typer.Argument(help="A scene folder.")]) -> None:
-    """Print size, GSD, class fractions and height range of a scene."""
-    from sim3d.scene import Scene
+def info(
+    folder: Annotated[str, typer.Argument(help="A scene folder, or a recipe (default).")],
+) -> None:
+    """Print size, GSD, class fractions and height range of a scene.
 
-    print_scene_info(Scene.load(folder))
+    Example: semial scene info default   (a recipe is built and cached on first use)
+    """
+    print_scene_info(load_scene(folder))
 
 
 @app.command("render")
 def render(
-    folder: Annotated[Path, typer.Argument(help="A scene folder.")],
+    folder: Annotated[str, typer.Argument(help="A scene folder, or a recipe (default).")],
     pose: Annotated[str, typer.Option(help="Camera pose X,Y,Z[,YAW,PITCH] (m, degrees).")],
     out: Annotated[Path, typer.Option(help="Folder for rgb.png, depth.npy/png, labels.png.")],
     width: Annotated[int, typer.Option(help="Image width, px.")] = 400,
@@ -70,16 +76,18 @@ def render(
     fov: Annotated[float, typer.Option(help="Horizontal field of view, degrees.")] = 90.0,
     force: Annotated[bool, typer.Option(help="Replace an existing frame folder.")] = False,
 ) -> None:
-    """Render one RGB-D + label frame of a scene from a pose."""
+    """Render one RGB-D + label frame of a scene from a pose.
+
+    Example: semial scene render default --pose 150,150,30 --out frames/one
+    """
     from sim3d.camera import Intrinsics, camera_pose
     from sim3d.files import check_output_folder
     from sim3d.images import save_frame
     from sim3d.render import Renderer
-    from sim3d.scene import Scene
 
     values = parse_pose(pose)
     check_output_folder(out, marker="pose.txt", kind="frame folder", force=force)
-    scene = Scene.load(folder)
+    scene = load_scene(folder)
     intrinsics = Intrinsics.from_fov(width, height, fov)
     frame = Renderer(scene).render(camera_pose(*values), intrinsics)
     save_frame(frame, out, scene.classes, force=force)

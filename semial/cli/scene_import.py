@@ -69,7 +69,10 @@ def import_potsdam(
     name: Annotated[str, typer.Option(help="Scene name.")] = "potsdam",
     force: Annotated[bool, typer.Option(help="Replace an existing scene folder.")] = False,
 ) -> None:
-    """Mosaic ISPRS Potsdam tiles (RGB, colour labels, DSM or nDSM) into a scene."""
+    """Mosaic ISPRS Potsdam tiles (RGB, colour labels, DSM or nDSM) into a scene.
+
+    Example: semial scene import potsdam ISPRS_POTSDAM --tiles 2_10,2_11 --out scenes_out/potsdam
+    """
     from sim3d.importers import PotsdamConfig, parse_tiles
 
     _check_out(out, force)
@@ -100,7 +103,11 @@ def import_rasters(
     name: Annotated[str, typer.Option(help="Scene name.")] = "rasters",
     force: Annotated[bool, typer.Option(help="Replace an existing scene folder.")] = False,
 ) -> None:
-    """Import an orthophoto + DSM (+ labels), e.g. odm_orthophoto.tif and dsm.tif."""
+    """Import an orthophoto + DSM (+ labels), e.g. odm_orthophoto.tif and dsm.tif.
+
+    Example: semial scene import rasters --rgb ortho.tif --dsm dsm.tif --labels labels.tif
+    --out scenes_out/mine
+    """
     from sim3d.importers import RastersConfig
 
     _check_out(out, force)
@@ -109,6 +116,13 @@ def import_rasters(
         rgb=rgb, dsm=dsm, labels=labels, gsd=gsd, name=name, **_given(dsm_nodata=dsm_nodata)
     )
     _save(config.build(), out, force)
+    if labels is None:
+        typer.echo(
+            "warning: no --labels, so every pixel is 'ignore': the scene renders and flies, "
+            "but a campaign has no ground truth to label, train or score with; give a label "
+            "raster on the orthophoto grid (docs/how-to/own-data.md)",
+            err=True,
+        )
 
 
 @import_app.command("pointcloud")
@@ -128,7 +142,10 @@ def import_pointcloud(
     name: Annotated[str, typer.Option(help="Scene name.")] = "pointcloud",
     force: Annotated[bool, typer.Option(help="Replace an existing scene folder.")] = False,
 ) -> None:
-    """Rasterise classified LAS/LAZ point clouds (DSM, labels, colours) into a scene."""
+    """Rasterise classified LAS/LAZ point clouds (DSM, labels, colours) into a scene.
+
+    Example: semial scene import pointcloud lidar.laz --rgb ortho.tif --out scenes_out/cloud
+    """
     from sim3d.importers import PointCloudConfig
 
     _check_out(out, force)

@@ -61,7 +61,7 @@ def test_first_finding_counts_the_images_coverage_itself_needs_to_reach_its_leve
     assert needed["frontier / full"] == pytest.approx([50.0])
     # coverage gains nothing from its first mission to its last: the claim cannot be tested
     assert first.verdict == "not testable"
-    assert "coverage gains 0.000 ± 0.000 mIoU" in first.measured
+    assert "coverage gains 0.000 (1 seed) mIoU" in first.measured  # one seed: no spread
     assert "below twice the re-training noise (0.04)" in first.measured
 
 
@@ -114,7 +114,7 @@ def test_second_and_third_findings():
     second, third = results[1], results[2]
     assert "(ratio 1.00)" in second.measured and "0.06 % of the human pixels" in second.measured
     assert second.verdict == "reproduced"
-    assert "self gains 0.005 ± 0.000" in third.measured and "semi 0.060" in third.measured
+    assert "self gains 0.005 (1 seed)" in third.measured and "semi 0.060" in third.measured
     assert third.verdict == "reproduced"
 
 

@@ -65,10 +65,12 @@ def test_report_aggregates_seeds_per_mission(runs, tmp_path):
         " seconds | mIoU | accuracy | ECE |",
         # mean and (population) standard deviation over seeds 0 and 1; these runs predate
         # the clicks and seconds columns
-        "| coverage / semi | 0 | 1 | 4.0 | 800 | - | - | 0.125 ± 0.000 | 0.250 ± 0.000 | 0.500 |",
+        "| coverage / semi | 0 | 1 | 4.0 | 800 | - | - | 0.125 | 0.250 | 0.500 |",  # one seed
         "| frontier / semi | 0 | 2 | 6.0 | 2000 | - | - | 0.300 ± 0.141 | 0.600 ± 0.141 | 0.200 |",
     ]
     assert lines[2] == "Runs: f0, f1, c0, empty"
+    # f0 has two missions, f1 one: the group stops at mission 0, and says so
+    assert "- frontier / semi: missions 0-0, those all 2 runs reached (f0 has 2, f1 has 1)" in lines
     # the runs table: schedule and budget, steps per mission and how many ended at the
     # budget (the smoke preset's 40 steps); a run without a mission says so
     smoke = "one-cycle, at most 40 steps"
@@ -152,10 +154,10 @@ def test_full_runs_are_compared_with_coverage_at_equal_images(tmp_path):
     lines = write_report(runs, tmp_path / "report").read_text().splitlines()
     assert not any(line.startswith("Groups reach different missions") for line in lines)
     # coverage's final 0.5 needs 60 of its images and 40 of frontier's
-    assert "| coverage / full | 60 ± 0 | 1/1 |" in lines
-    assert "| frontier / full | 40 ± 0 | 1/1 |" in lines
+    assert "| coverage / full | 60 (1 seed) | 1/1 |" in lines
+    assert "| frontier / full | 40 (1 seed) | 1/1 |" in lines
     # at 40 images coverage has 0.4: frontier is 0.1 above; 10 images lie before its range
-    assert "| frontier / full | 1 | 40 ± 0 | +0.100 ± 0.000 | +0.100 ± 0.000 | 1 |" in lines
+    assert "| frontier / full | 1 | 40 (1 seed) | +0.100 (1 seed) | +0.100 (1 seed) | 1 |" in lines
 
     # a group that has run fewer missions makes the finals incomparable, and says so
     runs.append(make_run(tmp_path / "l0", "local", 0, [(0, 30, 9e5, 0.2, 0.5, 0)], **full))
@@ -186,7 +188,7 @@ def test_report_shows_per_class_iou_and_miou_without_clutter(tmp_path):
     # without clutter: seed 0 (0.8+0.7+0.6+0.5+0.4)/5 = 0.6, seed 1 0.52
     assert lines[head + 4] == (
         "| frontier / semi | 0.700 ± 0.141 | 0.700 ± 0.000 | 0.600 ± 0.000 | 0.500 ± 0.000 | "
-        "0.300 ± 0.141 | 0.100 ± 0.000 | 0.560 ± 0.057 |"
+        "0.300 ± 0.141 | 0.100 (1 seed) | 0.560 ± 0.057 |"
     )
     assert any(line.startswith("Verdict rules as set on 2026-12-23") for line in lines)
 
@@ -207,7 +209,7 @@ def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
         "0.500 ± 0.000 | 0.100 |" in lines
     )
     assert (
-        "| frontier / semi [retraining.steps=40] | 0 | 1 | 5.0 | 1000 | - | - | 0.600 ± 0.000 | "
-        "0.500 ± 0.000 | 0.100 |" in lines
+        "| frontier / semi [retraining.steps=40] | 0 | 1 | 5.0 | 1000 | - | - | 0.600 | "
+        "0.500 | 0.100 |" in lines
     )
     assert "## At retraining.steps=30" in lines and "## At retraining.steps=40" in lines

@@ -29,7 +29,7 @@ def test_demo_runs_the_campaign_then_only_reports_it(one_mission, tmp_path):
     table_row = (
         f"| frontier / semi | 0 | 1 | {float(row['human_images']):.1f} | "
         f"{float(row['human_pixels']):.0f} | {float(row['human_clicks']):.0f} | "
-        f"{float(row['human_seconds']):.0f} | {float(row['miou']):.3f} ± 0.000 |"
+        f"{float(row['human_seconds']):.0f} | {float(row['miou']):.3f} |"
     )
     assert table_row in result.stdout
     report = out / "report" / "report.md"

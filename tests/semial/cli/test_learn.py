@@ -107,10 +107,7 @@ def test_report_writes_the_table_and_figures(run, tmp_path):
     assert result.exit_code == 0, result.output
     assert result.stdout == f"wrote {out / 'report.md'}\n"
     text = (out / "report.md").read_text()
-    assert (
-        "| frontier / semi | 0 | 1 | 5.0 | 1500 | 0 | 150 | 0.250 ± 0.000 | 0.500 ± 0.000 | 0.125 |"
-        in text
-    )
+    assert "| frontier / semi | 0 | 1 | 5.0 | 1500 | 0 | 150 | 0.250 | 0.500 | 0.125 |" in text
     assert sorted(p.name for p in out.iterdir()) == [
         "curves_vs_images.png",
         "curves_vs_missions.png",

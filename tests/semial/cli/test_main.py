@@ -6,6 +6,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 import sim3d.scene
 from sim3d.scene import SceneError
 from tests.semial.cli.runner import assert_user_error, semial_cli
@@ -18,6 +20,12 @@ def test_a_user_error_is_one_line_and_exit_code_2(tmp_path):
     line = assert_user_error(result, f"{tmp_path / 'missing'} is not a scene folder")
     assert "semial scene build town --out DIR" in line  # and what to do
     assert result.stdout == ""
+
+
+def test_scene_info_takes_a_recipe_name_as_campaign_does():
+    result = semial_cli("scene", "info", "smoke")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("scene smoke: ")
 
 
 def test_debug_shows_the_traceback_of_a_user_error(tmp_path):
@@ -73,3 +81,17 @@ def test_version_and_help():
     assert result.exit_code == 0
     for command in ("demo", "pretrain", "campaign", "report", "viz", "scene"):
         assert command in result.stdout
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        "demo", "pretrain", "campaign", "report", "viz", "sweep", "sequence", "list",
+        "scene build town", "scene info", "scene render", "scene import potsdam",
+        "scene import rasters", "scene import pointcloud",
+    ],
+)  # fmt: skip
+def test_every_command_shows_an_example(command):
+    result = semial_cli(*command.split(), "--help")
+    assert result.exit_code == 0, result.output
+    assert f"Example: semial {command.split()[0]}" in result.stdout

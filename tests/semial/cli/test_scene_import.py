@@ -1,4 +1,4 @@
-"""``semial scene import potsdam|pointcloud``: hand-made inputs (as in
+"""``semial scene import potsdam|pointcloud|rasters``: hand-made inputs (as in
 tests/sim3d/importers/) and one real point cloud from ../shared/data (skipped where absent;
 data: OpenDroneMap contributors, CC BY-SA 4.0)."""
 
@@ -129,3 +129,16 @@ def test_import_a_real_drone_point_cloud(tmp_path):
     assert lo + shift == pytest.approx(156.6, abs=0.1) and hi + shift == pytest.approx(
         167.8, abs=0.1
     )
+
+
+def test_import_rasters_without_labels_warns_that_every_pixel_is_ignore(tmp_path):
+    rgb, dsm = tmp_path / "ortho.npy", tmp_path / "dsm.npy"
+    np.save(rgb, np.full((8, 10, 3), 90, np.uint8))
+    np.save(dsm, np.full((8, 10), 30.0, np.float32))
+    out = tmp_path / "scene"
+    result = semial_cli(
+        "scene", "import", "rasters", "--rgb", rgb, "--dsm", dsm, "--gsd", "0.5", "--out", out
+    )
+    assert result.exit_code == 0, result.output
+    assert result.stderr.startswith("warning: no --labels, so every pixel is 'ignore'")
+    assert (Scene.load(out).labels == IGNORE).all()
