@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SMOKE_RUNS = {
     "bench_mapping.py": (["--quick"], "load average at end"),
     "bench_mission.py": (["--steps", "2", "--threads", "1"], "ratio sequential / batched step"),
+    "chaos_sweep.py": (["--trials", "1", "--kills", "1", "--missions", "1"], "missions lost: 0;"),
     "bench_model.py": (
         ["--quick", "--presets", "cpu", "--batch", "1", "--precisions", "float32"],
         "mc sequential T=",
@@ -39,7 +40,7 @@ def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
     args, expected = SMOKE_RUNS[script]
     if script == "bench_planning.py":
         args = [*args, "--png-dir", str(tmp_path / "paths")]
-    if script == "kill_campaign.py":
+    if script in ("kill_campaign.py", "chaos_sweep.py"):
         args = [*args, "--work", str(tmp_path / "work")]
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run(
