@@ -1,16 +1,39 @@
 """Test-session settings: a fresh cache for built scenes and pre-trained models, shared by
-all tests (and the notebooks' kernels, which inherit the environment)."""
+all tests (and the notebooks' kernels, which inherit the environment), and, when the tests
+run in parallel (pytest-xdist, ``make test-full``), how they are shared out."""
 
 import os
 import tempfile
 
 import pytest
 
-_CACHE = tempfile.mkdtemp(prefix="semial-test-cache-")
+# Under pytest-xdist the controller loads this file first and its workers inherit the
+# environment: they take the controller's cache, so a model is pre-trained once per run
+# (two processes asking for one model build it once: semial.pretrain locks the entry).
+_CACHE = os.environ.get("SEMIAL_TEST_CACHE") or tempfile.mkdtemp(prefix="semial-test-cache-")
+os.environ["SEMIAL_TEST_CACHE"] = _CACHE
 os.environ["SEMIAL_CACHE"] = _CACHE
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+RAY_MODULES = (
+    "semial/sweep/test_runner.py",
+    "semial/cli/test_sweep.py",
+    "benchmarks/test_smoke.py",
+)
+"""Test files that start local Ray instances: they run on one worker, one after another
+(their checks count the Ray session folders in the system temp directory, which another
+file's Ray instance would change)."""
 
 
 @pytest.fixture(scope="session")
 def semial_cache() -> str:
     return _CACHE
+
+
+def pytest_collection_modifyitems(config, items):
+    """For ``--dist loadgroup``: each test file is one group (its module fixtures, often a
+    whole campaign, run once), the files that start Ray together one group."""
+    for item in items:
+        path = item.path.as_posix()
+        group = "ray" if path.endswith(RAY_MODULES) else path
+        item.add_marker(pytest.mark.xdist_group(group))
