@@ -147,6 +147,35 @@ def test_a_preset_with_precision_auto_resumes_its_trials(grid_sweep, monkeypatch
     assert listing(out) == before  # every trial was finished: none ran again
 
 
+def test_finished_trials_kept_as_their_small_files_count_as_finished(grid_sweep, tmp_path):
+    # A long study commits each finished trial's small files (docs/results/world/README.md):
+    # copied back into a sweep folder they are not run again, and the report reads them.
+    import shutil
+
+    from semial.campaign.report import load_run
+
+    out, _ = grid_sweep
+    seed0 = dict(GRID, grid={"planner": ["coverage", "frontier"], "seed": [0]})
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    (kept / "sweep.toml").write_text(tomli_w.dumps(seed0))
+    for trial in ("coverage-seed0", "frontier-seed0"):
+        (kept / trial).mkdir()
+        for name in ("config.toml", "state.json", "metrics.csv", "timings.csv"):
+            shutil.copy(out / trial / name, kept / trial)
+        shutil.copytree(out / trial / "paths", kept / trial / "paths")
+    before = {trial: listing(kept / trial) for trial in ("coverage-seed0", "frontier-seed0")}
+    result = run_sweep(parse_spec(seed0), kept)
+    assert not result.failed and [t.name for t in result.trials] == [
+        "coverage-seed0",
+        "frontier-seed0",
+    ]
+    assert {trial: listing(kept / trial) for trial in before} == before  # none ran again
+    assert "| frontier / semi | 0 | 1 |" in (kept / "report" / "report.md").read_text()
+    for trial in ("coverage-seed0", "frontier-seed0"):
+        assert load_run(kept / trial).rows == load_run(out / trial).rows
+
+
 def test_a_second_driver_of_a_sweep_folder_is_refused(grid_sweep):
     import ray
 
