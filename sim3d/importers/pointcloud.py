@@ -290,6 +290,17 @@ class PointCloudConfig:
             bx0, by0, bx1, by1 = (float(v) for v in self.bounds)
             if not (bx1 > bx0 and by1 > by0):
                 raise SceneImportError(f"bounds {self.bounds} must be (xmin, ymin, xmax, ymax)")
+            extent = (bx1 - bx0, by1 - by0)
+        else:
+            extent = (float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+        # In floats first: a gsd of 1e-300 m makes the cell counts too large for integers.
+        cols, rows = extent[0] / gsd, extent[1] / gsd  # at most the counts below
+        if not cols * rows <= MAX_CELLS:
+            raise SceneImportError(
+                f"the scene would be {cols:,.0f} x {rows:,.0f} cells of {gsd:g} m (at most "
+                f"{MAX_CELLS:,}); pass a coarser gsd or bounds, or check the files' headers"
+            )
+        if self.bounds is not None:
             x0, y_top = bx0, by1
             w, h = max(round((bx1 - bx0) / gsd), 2), max(round((by1 - by0) / gsd), 2)
         else:

@@ -248,3 +248,7 @@ def test_damaged_headers_and_options_are_refused_before_memory_runs_out(tmp_path
         PointCloudConfig((coloured,), seed=2**64)
     with pytest.raises(SceneImportError, match="gsd must be positive"):
         PointCloudConfig((coloured,), gsd=float("inf"))
+    # A subnormal gsd (the 10 000-input fuzz run of 2026-12-24): cell counts overflow ints.
+    for bounds in (None, (E0, N0, E0 + 10.0, N0 + 10.0)):
+        with pytest.raises(SceneImportError, match="inf x inf cells of 4.94066e-324 m"):
+            PointCloudConfig((coloured,), gsd=5e-324, bounds=bounds).build()
