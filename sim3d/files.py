@@ -130,12 +130,23 @@ def check_output_folder(
 
     Missing or empty: fine (False). A ``kind`` (it holds ``marker``): True with ``force``,
     else OutputError. Anything else (a file, a folder of other things): OutputError, with
-    or without ``force``: the program never deletes what it did not make."""
+    or without ``force``: the program never deletes what it did not make. The current
+    directory, or a folder holding it, is refused too: outputs are written beside and
+    renamed into place, which would leave the shell in a deleted folder."""
     path = Path(path)
     if not path.exists():
         return False
     if not path.is_dir():
         raise OutputError(f"{path} is a file, not a {kind}; choose another output folder")
+    try:
+        here = Path.cwd().resolve()
+    except FileNotFoundError:  # the current directory is gone already: nothing to keep
+        here = None
+    if here is not None and (here == path.resolve() or path.resolve() in here.parents):
+        raise OutputError(
+            f"{path} is the current directory or holds it, which the {kind} would replace; "
+            "give a folder inside it (e.g. --out out) or run from elsewhere"
+        )
     if not any(path.iterdir()):
         return False
     if not (path / marker).is_file():

@@ -77,6 +77,27 @@ def test_output_folder_of_the_same_kind_needs_force(tmp_path):
     assert check_output_folder(tmp_path / "scene", force=True, **kw) is True
 
 
+def test_the_current_directory_or_one_holding_it_is_never_an_output_folder(tmp_path, monkeypatch):
+    # What fuzzing found (2026-12-24): `semial report RUN --out . --force` run inside a
+    # report folder replaced the current directory, leaving the shell in a deleted folder.
+    report = tmp_path / "report"
+    (report / "figures").mkdir(parents=True)
+    (report / "report.md").write_text("# old")
+    kw = dict(marker="report.md", kind="report folder", force=True)
+    for cwd, out in ((report, "."), (report / "figures", ".."), (report, str(report))):
+        monkeypatch.chdir(cwd)
+        with pytest.raises(OutputError, match="is the current directory or holds it"):
+            check_output_folder(out, **kw)
+    monkeypatch.chdir(tmp_path)
+    assert check_output_folder("report", **kw) is True  # from outside: replaced as asked
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.chdir(empty)
+    with pytest.raises(OutputError, match="give a folder inside it"):
+        check_output_folder(".", **kw)
+    assert (report / "report.md").read_text() == "# old"
+
+
 def test_output_folder_of_other_things_is_refused_even_with_force(tmp_path):
     thesis = tmp_path / "thesis"
     thesis.mkdir()
