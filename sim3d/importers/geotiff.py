@@ -96,8 +96,19 @@ class Raster:
 
 
 def read_raster(path: str | os.PathLike) -> Raster:
-    """Read a GeoTIFF/TIFF (with tags), a PNG/JPEG (RGB order) or a ``.npy`` array."""
-    path = Path(path)
+    """Read a GeoTIFF/TIFF (with tags), a PNG/JPEG (RGB order) or a ``.npy`` array; one
+    that is not (H, W) or (H, W, C) with H, W > 0 (a damaged file's) is refused."""
+    raster = _read_any(Path(path))
+    shape = raster.data.shape
+    if raster.data.ndim not in (2, 3) or 0 in shape:
+        raise SceneImportError(
+            f"{raster.path} holds an array of shape {shape}, not an image (H, W) or "
+            "(H, W, C); the file may be damaged"
+        )
+    return raster
+
+
+def _read_any(path: Path) -> Raster:
     if not path.is_file():
         raise SceneImportError(f"raster file {path} does not exist; check the path")
     suffix = path.suffix.lower()

@@ -202,6 +202,20 @@ def test_damaged_rasters_are_named_never_a_traceback(tmp_path, ortho):
                 assert str(path) in str(err)
 
 
+def test_a_raster_that_is_not_an_image_is_refused(tmp_path, ortho):
+    # What the fuzz run of 2026-12-24 found: a damaged TIFF whose first page reads as an
+    # empty 1-D array reached the size message as lab.shape[1] (an IndexError).
+    for shape in ((0,), (7,), (2, 3, 4, 5), (0, 4)):
+        path = tmp_path / "odd.npy"
+        np.save(path, np.zeros(shape, np.uint8))
+        with pytest.raises(SceneImportError, match=r"odd.npy holds an array of shape"):
+            read_raster(path)
+    with pytest.raises(SceneImportError, match=r"odd.npy holds an array of shape \(0, 4\)"):
+        RastersConfig(
+            ortho, geotiff(tmp_path / "dsm.tif", plane(20, 30, 0.25), 0.25), labels=path
+        ).build()
+
+
 def test_a_georeference_that_is_not_finite_is_refused(tmp_path):
     path = geotiff(tmp_path / "nan.tif", np.zeros((4, 4), np.float32), float("nan"))
     with pytest.raises(SceneImportError, match="georeference is not finite"):
