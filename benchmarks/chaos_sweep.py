@@ -4,7 +4,7 @@ the uninterrupted sweep's metrics.csv in every trial, leaving no temporary file,
 worker or Ray session folder behind.
 
     .venv/bin/python benchmarks/chaos_sweep.py [--trials 8] [--kills 100] [--seed 0]
-        [--missions 2] [--work DIR]
+        [--missions 2] [--work DIR] [--node-kills 0]
 
 Not part of ``make test`` (100 kills of an 8-trial smoke sweep take about an hour on a
 2-core CPU); run it in the background::
@@ -35,7 +35,13 @@ What it does, every sweep driver in its own subprocess with a cache of its own (
    Ray session folder made by these drivers may be left in the system temp directory.
 
 It prints one line per round and the totals; the exit code is 1 if any check failed.
-Killing whole nodes of a multi-node ``ray.cluster_utils.Cluster`` is not done here.
+
+With ``--node-kills N`` it then runs rounds on a local multi-node
+``ray.cluster_utils.Cluster`` (a head node without CPUs and two worker nodes of one CPU,
+the driver connected by ``--address``) and removes a random worker node without grace N
+times at random moments, its raylet and every worker on it dying at once, a fresh node
+joining each time; the same checks hold (missions lost, metrics differing, temporary
+files). These processes are the cluster's nodes on one machine, not separate machines.
 """
 
 from __future__ import annotations
@@ -203,6 +209,56 @@ class Chaos:
                 break
             if made == made_before:  # it failed by itself, not by a kill: nothing to rerun
                 raise SystemExit(f"the sweep failed unkilled:\n{log.read_text()[-3000:]}")
+        self.finish_round(f"round {index}", out, made, drivers)
+
+    def node_round(self, index: int, spec: Path, cluster, nodes: list) -> None:
+        """A round on a multi-node ``ray.cluster_utils.Cluster``: the driver, connected by
+        address, runs the sweep on the worker nodes while whole worker nodes are killed at
+        random moments (their raylet and every worker on them, as when a machine of a
+        cluster dies) and a fresh node joins for each; Ray retries the trials that were
+        on it, which resume at their last completed mission."""
+        out = self.args.work / f"nodes_{index:02d}"
+        best: dict[str, int] = {}
+        drivers = 0
+        made = 0
+        while True:
+            drivers += 1
+            made_before = made
+            log = self.args.work / "driver.log"
+            with open(log, "w") as stderr:
+                proc = subprocess.Popen(
+                    [*sweep_cmd(spec, out), "--address", cluster.address],
+                    env=self.env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=stderr,
+                )
+            kill_at = time.perf_counter() + self.rng.uniform(0.0, self.window_s / 2)
+            while proc.poll() is None:
+                self.look(out, best)
+                if self.node_kills() < self.args.node_kills and time.perf_counter() >= kill_at:
+                    phase = "+".join(sorted(set(phases(out)))) or "starting"
+                    victim = self.rng.choice(nodes)
+                    cluster.remove_node(victim, allow_graceful=False)
+                    nodes.remove(victim)
+                    nodes.append(cluster.add_node(num_cpus=1))
+                    self.kills[("node", phase)] += 1
+                    made += 1
+                    self.look(out, best)
+                    kill_at = time.perf_counter() + self.rng.uniform(0.0, self.window_s / 2)
+                time.sleep(0.05)
+            self.look(out, best)
+            if proc.returncode == 0:
+                break
+            if made == made_before:
+                raise SystemExit(f"the sweep failed unkilled:\n{log.read_text()[-3000:]}")
+        self.finish_round(f"node round {index}", out, made, drivers)
+
+    def node_kills(self) -> int:
+        return sum(n for (kind, _), n in self.kills.items() if kind == "node")
+
+    def finish_round(self, title: str, out: Path, made: int, drivers: int) -> None:
+        """Compare every trial's metrics.csv with the reference, count temporary files left,
+        print the round's line and remove its folder."""
         differing = [
             t.name
             for t in trial_dirs(out)
@@ -213,7 +269,7 @@ class Chaos:
         self.trials_checked += len(trial_dirs(out))
         self.left += [f"{out.name}/{p}" for p in leftovers(out)]
         print(
-            f"round {index}: {made} kill(s), {drivers} driver run(s); "
+            f"{title}: {made} kill(s), {drivers} driver run(s); "
             f"{len(trial_dirs(out))} trials, metrics differing: {differing or 0}; "
             f"temporary files left: {len(leftovers(out))}",
             flush=True,
@@ -221,7 +277,7 @@ class Chaos:
         shutil.rmtree(out)
 
     def total(self) -> int:
-        return sum(self.kills.values())
+        return sum(n for (kind, _), n in self.kills.items() if kind != "node")
 
     def kill(self, proc, driver, target: str, out: Path, best: dict[str, int]) -> bool:
         """SIGKILL the driver or one running trial worker; False when there was none to
@@ -259,6 +315,25 @@ class Chaos:
         return True
 
 
+def run_node_rounds(chaos: Chaos, spec: Path) -> None:
+    """Node rounds on a local multi-node cluster: a head node without CPUs (it runs no
+    trial, as a cluster's head often does) and two worker nodes of one CPU each."""
+    from ray.cluster_utils import Cluster
+
+    os.environ.update(chaos.env)  # the nodes' workers take the run's cache and threads
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    session = Path(cluster.head_node.get_session_dir_path())
+    nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
+    try:
+        index = 0
+        while chaos.node_kills() < chaos.args.node_kills:
+            chaos.node_round(index, spec, cluster, nodes)
+            index += 1
+    finally:
+        cluster.shutdown()
+        shutil.rmtree(session, ignore_errors=True)  # the cluster is this script's
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=8, help="trials of the smoke sweep")
@@ -266,6 +341,12 @@ def main() -> int:
     parser.add_argument("--missions", type=int, default=2, help="missions per trial")
     parser.add_argument("--seed", type=int, default=0, help="seed of the kill moments")
     parser.add_argument("--work", type=Path, default=None, help="folder for sweeps and cache")
+    parser.add_argument(
+        "--node-kills",
+        type=int,
+        default=0,
+        help="then kill this many whole worker nodes of a multi-node local Ray cluster",
+    )
     args = parser.parse_args()
     args.work = (args.work or Path(tempfile.mkdtemp(prefix="semial-chaos-"))).absolute()
     args.work.mkdir(parents=True, exist_ok=True)
@@ -306,13 +387,15 @@ def main() -> int:
     while chaos.total() < args.kills:
         chaos.round(index, spec)
         index += 1
+    if args.node_kills:
+        run_node_rounds(chaos, spec)
     time.sleep(2.0)
     sessions_left = sorted(str(p) for p in ray_sessions() - sessions_before)
     by_kind = Counter(kind for kind, _ in chaos.kills.elements())
     by_phase = Counter(phase for _, phase in chaos.kills.elements())
     print(
-        f"kills survived: {chaos.total()} ({by_kind['driver']} of drivers, "
-        f"{by_kind['worker']} of trial workers); by phase: "
+        f"kills survived: {sum(by_kind.values())} ({by_kind['driver']} of drivers, "
+        f"{by_kind['worker']} of trial workers, {by_kind['node']} of whole nodes); by phase: "
         + ", ".join(f"{p} {n}" for p, n in sorted(by_phase.items())),
         flush=True,
     )

@@ -15,14 +15,10 @@ os.environ["SEMIAL_TEST_CACHE"] = _CACHE
 os.environ["SEMIAL_CACHE"] = _CACHE
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-RAY_MODULES = (
-    "semial/sweep/test_runner.py",
-    "semial/cli/test_sweep.py",
-    "benchmarks/test_smoke.py",
-)
-"""Test files that start local Ray instances: they run on one worker, one after another
-(their checks count the Ray session folders in the system temp directory, which another
-file's Ray instance would change)."""
+RAY_TESTS = ("semial/sweep/test_runner.py", "semial/cli/test_sweep.py", "[chaos_sweep.py]")
+"""Tests that start Ray instances (test files, or a test id's ending): they run on one
+worker, one after another (their checks count the Ray session folders in the system temp
+directory, which another test's Ray instance would change)."""
 
 
 @pytest.fixture(scope="session")
@@ -32,8 +28,8 @@ def semial_cache() -> str:
 
 def pytest_collection_modifyitems(config, items):
     """For ``--dist loadgroup``: each test file is one group (its module fixtures, often a
-    whole campaign, run once), the files that start Ray together one group."""
+    whole campaign, run once), the tests that start Ray together one group."""
     for item in items:
         path = item.path.as_posix()
-        group = "ray" if path.endswith(RAY_MODULES) else path
-        item.add_marker(pytest.mark.xdist_group(group))
+        ray = path.endswith(RAY_TESTS[:2]) or item.nodeid.endswith(RAY_TESTS[2:])
+        item.add_marker(pytest.mark.xdist_group("ray" if ray else path))

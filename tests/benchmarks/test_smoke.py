@@ -15,7 +15,10 @@ ROOT = Path(__file__).resolve().parents[2]
 SMOKE_RUNS = {
     "bench_mapping.py": (["--quick"], "load average at end"),
     "bench_mission.py": (["--steps", "2", "--threads", "1"], "ratio sequential / batched step"),
-    "chaos_sweep.py": (["--trials", "1", "--kills", "1", "--missions", "1"], "missions lost: 0;"),
+    "chaos_sweep.py": (
+        ["--trials", "1", "--kills", "1", "--missions", "1", "--node-kills", "1"],
+        "missions lost: 0;",
+    ),
     "bench_model.py": (
         ["--quick", "--presets", "cpu", "--batch", "1", "--precisions", "float32"],
         "mc sequential T=",
