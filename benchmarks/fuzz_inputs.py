@@ -1706,7 +1706,7 @@ def target_potsdam(env: Env) -> tuple[dict, Callable[..., None]]:
                 what = ["replaced by a folder"]
             else:
                 other = written[j % len(written)]
-                if other.is_file():
+                if other.is_file() and other != path:  # a file replaced by itself: as it was
                     shutil.copy(other, path)
                 what = [f"replaced by {other.name}"]
             done.append(f"{path.relative_to(folder)}: {what}")
