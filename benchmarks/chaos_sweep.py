@@ -271,7 +271,8 @@ class Chaos:
         print(
             f"{title}: {made} kill(s), {drivers} driver run(s); "
             f"{len(trial_dirs(out))} trials, metrics differing: {differing or 0}; "
-            f"temporary files left: {len(leftovers(out))}",
+            f"temporary files left: {len(leftovers(out))}; so far {sum(self.kills.values())} "
+            f"kills, {self.lost} missions lost, {self.strays} stray workers",
             flush=True,
         )
         shutil.rmtree(out)
