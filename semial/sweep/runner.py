@@ -406,7 +406,17 @@ def _remove_session(session: Path) -> None:
 
 SESSION_FILE = ".ray-session"
 """In a sweep folder while its driver runs a local Ray instance: that instance's session
-folder, so that the next driver can end what a killed one left."""
+folder, so that the next driver can end what a killed one left; while Ray starts, the
+driver's pid and the time (a driver killed inside ``ray.init`` leaves a session folder
+named after its pid, ``session_<date>_<pid>``, before it could name the folder)."""
+
+STARTUP_S = 300.0
+"""Seconds after the pid note within which a killed driver's Ray instance was created."""
+
+
+def _ray_temp_dir() -> Path:
+    """Where Ray puts its session folders (as Ray chooses it: RAY_TMPDIR, TMPDIR, /tmp)."""
+    return Path(os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp") / "ray"
 
 
 def _end_stale_instance(out: Path) -> None:
@@ -414,18 +424,38 @@ def _end_stale_instance(out: Path) -> None:
     processes (those whose command line names its session folder: the GCS, raylet, log
     monitor, and their children, the agents and workers), which Ray otherwise lets run for
     a minute or two, and its session folder. Only the instance ``out/.ray-session`` names
-    is touched, and only by the driver holding the folder's lock (no other driver of it
-    runs)."""
-    import psutil
-
+    is touched (its session folder; or, for a driver killed while Ray started, the session
+    folders named after the pid it noted and made within ``STARTUP_S`` of the note), and
+    only by the driver holding the folder's lock (no other driver of it runs)."""
     marker = out / SESSION_FILE
     try:
-        session = Path(marker.read_text().strip())
+        text = marker.read_text().strip()
     except OSError:
         return
-    if not session.name.startswith("session_") or session.parent.name != "ray":
-        marker.unlink(missing_ok=True)  # not a session folder of Ray's: never touch it
-        return
+    if text.startswith("pid "):  # killed while Ray started: its folder bears the pid
+        try:
+            _, pid, since = text.split()
+            pid, since = int(pid), float(since)
+        except ValueError:
+            pid, since = -1, 0.0
+        sessions = [
+            p
+            for p in _ray_temp_dir().glob(f"session_*_{pid}")
+            if since - 1.0 <= p.stat().st_ctime <= since + STARTUP_S
+        ]
+    else:
+        sessions = [Path(text)]
+    for session in sessions:
+        if session.name.startswith("session_") and session.parent.name == "ray":
+            _end_session(session)  # never anything but a session folder of Ray's
+    marker.unlink(missing_ok=True)
+
+
+def _end_session(session: Path) -> None:
+    """End the processes whose command line names ``session`` and their children, then
+    remove the folder."""
+    import psutil
+
     found: list[psutil.Process] = []
     for proc in psutil.process_iter(["cmdline"]):
         if any(str(session) in arg for arg in proc.info["cmdline"] or ()):
@@ -442,7 +472,6 @@ def _end_stale_instance(out: Path) -> None:
             continue
     psutil.wait_procs(found, timeout=10)
     _remove_session(session)
-    marker.unlink(missing_ok=True)
 
 
 def run_sweep(
@@ -500,6 +529,7 @@ def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | Non
 def _run_on_ray(spec, out, todo, folders, statuses, address, console) -> None:
     if address is None:
         _end_stale_instance(out)
+        write_atomic(out / SESSION_FILE, f"pid {os.getpid()} {time.time():.3f}")
     ray, session = _start_ray(address, console)
     if session is not None:
         write_atomic(out / SESSION_FILE, str(session))
