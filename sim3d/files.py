@@ -138,6 +138,12 @@ def check_output_folder(
         return False
     if not path.is_dir():
         raise OutputError(f"{path} is a file, not a {kind}; choose another output folder")
+    empty = not any(path.iterdir())
+    if not empty and not (path / marker).is_file():
+        raise OutputError(
+            f"{path} is a folder that is not a {kind} (it has no {marker}); nothing was "
+            f"changed. Choose another output folder, or empty this one yourself"
+        )
     try:
         here = Path.cwd().resolve()
     except FileNotFoundError:  # the current directory is gone already: nothing to keep
@@ -147,13 +153,8 @@ def check_output_folder(
             f"{path} is the current directory or holds it, which the {kind} would replace; "
             "give a folder inside it (e.g. --out out) or run from elsewhere"
         )
-    if not any(path.iterdir()):
+    if empty:
         return False
-    if not (path / marker).is_file():
-        raise OutputError(
-            f"{path} is a folder that is not a {kind} (it has no {marker}); nothing was "
-            f"changed. Choose another output folder, or empty this one yourself"
-        )
     if not force:
         raise OutputError(
             f"{path} already holds a {kind}; pass {flag} to replace it, or choose another "
