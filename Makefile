@@ -14,14 +14,14 @@ demo: $(STAMP)
 	$(VENV)/bin/semial demo
 
 # The fast tier (unit and integration tests, minutes); test-full: the tests marked slow
-# (end-to-end campaigns, sweeps on Ray, notebooks, the wheel), which CI runs as well, on
-# two workers (pytest-xdist): each test file stays on one worker, the files that start Ray
-# share one (tests/conftest.py).
+# (end-to-end campaigns, sweeps on Ray, notebooks, the wheel), ~25 min serially. With
+# `-n 2 --dist loadgroup` (pytest-xdist; groups in tests/conftest.py) it took 14 min once
+# and timed out a notebook cell once (two torch processes on two cores), so it stays serial.
 test: $(STAMP)
 	$(PY) -m pytest -q -m "not slow" --durations=15
 
 test-full: $(STAMP)
-	$(PY) -m pytest -q -m slow -n 2 --dist loadgroup --durations=15
+	$(PY) -m pytest -q -m slow --durations=15
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
