@@ -175,6 +175,14 @@ class Chaos:
                 self.problems.append(f"{name}: {best[name]} missions completed, then {n}")
             best[name] = max(n, best.get(name, 0))
 
+    def start_driver(self, cmd: list[str]) -> tuple[subprocess.Popen, Path]:
+        """Start a sweep driver; its live table goes to a file (a pipe nobody reads would
+        fill up and stop the driver in a long round) -> (process, that file)."""
+        log = self.args.work / "driver.log"
+        with open(log, "w") as stderr:
+            proc = subprocess.Popen(cmd, env=self.env, stdout=subprocess.DEVNULL, stderr=stderr)
+        return proc, log
+
     def round(self, index: int, spec: Path) -> None:
         out = self.args.work / f"round_{index:02d}"
         best: dict[str, int] = {}
@@ -183,13 +191,7 @@ class Chaos:
         while True:
             drivers += 1
             made_before = made
-            # The driver's live table goes to a file: a pipe nobody reads would fill up and
-            # stop the driver in a long round.
-            log = self.args.work / "driver.log"
-            with open(log, "w") as stderr:
-                proc = subprocess.Popen(
-                    sweep_cmd(spec, out), env=self.env, stdout=subprocess.DEVNULL, stderr=stderr
-                )
+            proc, log = self.start_driver(sweep_cmd(spec, out))
             driver = psutil.Process(proc.pid)
             kill_at = time.perf_counter() + self.rng.uniform(0.0, self.window_s / 2)
             target = "driver" if self.rng.random() < DRIVER_KILL_CHANCE else "worker"
@@ -224,14 +226,7 @@ class Chaos:
         while True:
             drivers += 1
             made_before = made
-            log = self.args.work / "driver.log"
-            with open(log, "w") as stderr:
-                proc = subprocess.Popen(
-                    [*sweep_cmd(spec, out), "--address", cluster.address],
-                    env=self.env,
-                    stdout=subprocess.DEVNULL,
-                    stderr=stderr,
-                )
+            proc, log = self.start_driver([*sweep_cmd(spec, out), "--address", cluster.address])
             kill_at = time.perf_counter() + self.rng.uniform(0.0, self.window_s / 2)
             while proc.poll() is None:
                 self.look(out, best)
