@@ -33,7 +33,7 @@ from semial.campaign.labels import (
 )
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
-from semial.campaign.run_folder import RunFolder
+from semial.campaign.run_folder import RunFolder, read_arrays
 from semial.campaign.seeds import CLICK_STREAM, WARMUP_STREAM, mission_seed, seed_stream
 from semial.campaign.strategies import Strategy, strategy_for
 from semial.campaign.tracking import (
@@ -52,12 +52,14 @@ from semial.mapping.threads import torch_threads
 from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
+from semial.planning import PlanningContext
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
 from semial.training import MODEL_PRESETS, LabelledSet, Sample, TrainConfig, train
 from semial.training.dataset import SOURCE_PSEUDO
 from semial.training.trainer import TrainResult
 from sim3d.camera import Intrinsics
+from sim3d.files import write_atomic
 from sim3d.recipes import check_scene
 
 __all__ = [
@@ -120,7 +122,9 @@ def image_uncertainty(config: CampaignConfig, model: ERFNet, rgb: np.ndarray) ->
     return _predictor(config, model)(rgb, seed=TEST_SEED).mutual_info.mean(axis=(1, 2))
 
 
-def _planner(config: CampaignConfig, mission: int, world: World):
+def _planner(config: CampaignConfig, mission: int, world: World, ctx: PlanningContext):
+    """Mission ``mission``'s planner, built on ``ctx`` (the world's, with the planners'
+    prior knowledge; the map reaches the planner with each step's context)."""
     m = config.mission
     return mission_planner(
         config.planner,
@@ -130,7 +134,7 @@ def _planner(config: CampaignConfig, mission: int, world: World):
         world.area.size_m,
         m.altitude_m,
         m.altitude_choice,
-    ).build(world.ctx)
+    ).build(ctx)
 
 
 def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
@@ -295,6 +299,9 @@ class _Campaign:
     warm: dict
     replay: list[Sample]
     """Earlier images joining every re-training (``retraining.replay``)."""
+    knowledge: dict
+    """What the planners are told of earlier learning (``knowledge``): PlanningContext
+    fields ``unknown_prior`` and ``class_counts``, each None when off."""
     progress: bool
     console: Console
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None
@@ -339,10 +346,11 @@ class _Campaign:
                 if self.on_waypoint is not None:
                     self.on_waypoint(m, lg, vmap)
 
+            informed = replace(world.ctx, **self.knowledge)  # world.ctx when knowledge is off
             log = fly_mission(
                 m,
-                replace(world.ctx, map=vmap),
-                _planner(config, m, world),
+                replace(informed, map=vmap),
+                _planner(config, m, world, informed),
                 world.renderer,
                 world.intrinsics,
                 perceive,
@@ -545,6 +553,7 @@ def _start(
     store = FrameStore(run.root / "frames")
     done = run.completed
     human: dict[str, np.ndarray] = {}
+    saved_prior = None
     if done:
         # Everything a resume reads back, read before anything is written: a damaged file
         # is named now, not after a mission's flight and training.
@@ -554,6 +563,8 @@ def _start(
             human.update(run.load_labels(m))
         for key in store.keys():
             store.load(key)
+        if config.knowledge.prior == "overview":
+            saved_prior = read_arrays(run.prior_path)
         model = model.to(device)
     # The loggers start once everything is read back: a refused resume changes no file.
     callbacks.on_start(config, classes, done)
@@ -580,6 +591,8 @@ def _start(
         vmap = world.empty_map(config)
     else:
         _say(console, callbacks, f"resuming after mission {done - 1}")
+    replay = _replay(config)
+    knowledge = _knowledge(config, world, model, run, replay, saved_prior, console)
     return _Campaign(
         run=run,
         world=world,
@@ -593,7 +606,8 @@ def _start(
         human=human,
         rows=list(run.state()["missions"]),
         warm=run.state().get("warmup_cost", {"images": 0, "pixels": 0}),
-        replay=_replay(config),
+        replay=replay,
+        knowledge=knowledge,
         progress=progress,
         console=console,
         on_waypoint=on_waypoint,
@@ -632,6 +646,46 @@ def _replay(config: CampaignConfig) -> list[Sample]:
             f"camera takes {size} x {size}"
         )
     return samples
+
+
+def _knowledge(
+    config: CampaignConfig,
+    world: World,
+    model: ERFNet,
+    run: RunFolder,
+    replay: list[Sample],
+    saved_prior: dict | None,
+    console: Console,
+) -> dict:
+    """The planners' prior knowledge (``config.knowledge``, :mod:`semial.campaign.knowledge`):
+    the overview prior is made from the model mission 0 starts with and kept in the run
+    folder (``prior.npz``), so a resume plans with the one read back (``saved_prior``)."""
+    from semial.campaign.knowledge import buffer_class_counts, overview_prior
+    from semial.planning.prior import UnknownPrior
+
+    know = config.knowledge
+    out: dict = {"unknown_prior": None, "class_counts": None}
+    if know.prior == "overview":
+        if saved_prior is not None:
+            out["unknown_prior"] = UnknownPrior.from_arrays(saved_prior)
+        else:
+            with console.status("the starting model on the area's overview"):
+                m = config.mission
+                prior = overview_prior(
+                    world.area,
+                    world.renderer,
+                    world.intrinsics,
+                    m.altitude_m,
+                    world.ctx.ground_z_m,
+                    know.overview_coarsening,
+                    lambda rgb: _predictor(config, model)(rgb, seed=TEST_SEED).mutual_info,
+                )
+            write_atomic(run.prior_path, lambda f: np.savez_compressed(f, **prior.to_arrays()))
+            out["unknown_prior"] = prior
+    if know.buffer_weight > 0 and replay:
+        k = world.scene.classes.num_classes
+        out["class_counts"] = buffer_class_counts(replay, k, know.buffer_weight)
+    return out
 
 
 def _self_warmup(

@@ -34,6 +34,7 @@ __all__ = [
     "CampaignConfig",
     "ClickConfig",
     "EvaluationConfig",
+    "KnowledgeConfig",
     "LabelCostConfig",
     "LabellingConfig",
     "MissionConfig",
@@ -258,6 +259,27 @@ class RetrainingConfig:
 
 
 @dataclass(frozen=True, config=STRICT)
+class KnowledgeConfig:
+    """What the informative planners know before they map a world (issue 31: planning that
+    knows what was learnt; :mod:`semial.campaign.knowledge`). Off by default."""
+
+    prior: Literal["none", "overview"] = "none"
+    """``overview``: before the first mission, the starting model (in a sequence, the one
+    the last deployment ended with) predicts on a coarse overview of the flown area (the
+    satellite or archive image a team has before it flies: nadir tiles at the mission
+    altitude rendered ``overview_coarsening`` times coarser and scaled back up), and the
+    planners value unknown space by its MC uncertainty there; ``none``: unknown space is
+    worth the same everywhere."""
+    overview_coarsening: Annotated[int, Field(ge=1, le=16)] = 4
+    """How much coarser the overview's ground sampling is than the mission camera's (4:
+    1.2 m per pixel at the default 30 m altitude, 90 degree, 200 px camera)."""
+    buffer_weight: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    """With ``retraining.replay``: what one buffer image showing only class c is worth as
+    in-world training images of each observed voxel of class c (0: the buffer is not
+    counted, as without a buffer); views of what the buffer covers then score less."""
+
+
+@dataclass(frozen=True, config=STRICT)
 class CampaignConfig:
     """Everything that decides a campaign's results."""
 
@@ -298,6 +320,7 @@ class CampaignConfig:
     saved there, so a resume keeps it (``semial.model.device.resolve_precision``)."""
     retraining: RetrainingConfig = field(default_factory=RetrainingConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+    knowledge: KnowledgeConfig = field(default_factory=KnowledgeConfig)
     labelling: LabellingConfig = field(default_factory=LabellingConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)

@@ -17,6 +17,8 @@ Layout::
                            (:class:`semial.campaign.clicks.Answers`)
     history/mission_XX.csv the mission's re-training per epoch: epoch, train_loss (nats),
                            val_miou, lr (:data:`HISTORY_COLUMNS`)
+    prior.npz              ``knowledge.prior = "overview"``: the planners' prior over unknown
+                           space, made before mission 0 (:mod:`semial.campaign.knowledge`)
 
 A mission counts as done only once ``state.json`` lists it; that file is replaced
 atomically after all of the mission's files are written. On resume everything belonging to
@@ -344,6 +346,12 @@ class RunFolder:
     def warmup_path(self) -> Path:
         """The ``self`` strategy's warmed-up model, every re-training's start."""
         return self.root / "checkpoints" / "warmup.pt"
+
+    @property
+    def prior_path(self) -> Path:
+        """The planners' overview prior (``knowledge.prior = "overview"``), made before
+        mission 0."""
+        return self.root / "prior.npz"
 
     @staticmethod
     def checkpoint_path(root: str | os.PathLike, mission: int) -> Path:

@@ -38,6 +38,7 @@ bounds misses (id -1, not unknown). One compiled pass over the rays does this
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,7 +76,8 @@ class Visibility:
     """Ray casts of P poses.
 
     voxel_ids (P, h*w) int64: per ray the id of the observed voxel it ends in, -1 if it
-    ended in unknown space or missed; unknown (P,) int64: rays ending in unknown space;
+    ended in unknown space or missed; unknown (P,) int64: rays ending in unknown space
+    (float64, their summed weights, where :meth:`Surface.visible` was given weights);
     missed (P,) int64: rays leaving the map without hitting its surface.
     """
 
@@ -291,6 +293,10 @@ class Surface:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """poses (P, 4, 4) -> (voxel ids (P, n) int64, unknown (P, n) bool, z-depth (P, n)
         float32 with inf for misses), n = h * w rays of ``intrinsics``, one cast call."""
+        return self._cast(poses, intrinsics)[1:]
+
+    def _cast(self, poses: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, ...]:
+        """:meth:`cast` with the rays (P, n, 6) float32 first."""
         poses = np.asarray(poses, np.float64)
         if poses.ndim == 2:
             poses = poses[None]
@@ -305,7 +311,7 @@ class Surface:
         t = self.caster.cast(rays.reshape(-1, 6), frame).reshape(count, n)
         ids = self._hits_to_ids(rays.reshape(-1, 6), t.reshape(-1)).reshape(count, n)
         unknown = (ids < 0) & np.isfinite(t)
-        return ids, unknown, t
+        return rays, ids, unknown, t
 
     def _hits_to_ids(self, rays: np.ndarray, t: np.ndarray) -> np.ndarray:
         """rays (n, 6), hit distances t (n,) (inf = miss) -> voxel ids (n,) int64, -1 for
@@ -326,10 +332,25 @@ class Surface:
             vmap.layers.hits,
         )
 
-    def visible(self, poses: np.ndarray, intrinsics: Intrinsics) -> Visibility:
-        """Voxels seen from P poses (P, 4, 4) at the rays of ``intrinsics``, one cast."""
-        ids, unknown, t = self.cast(poses, intrinsics)
-        return Visibility(ids, unknown.sum(1), (~np.isfinite(t)).sum(1))
+    def visible(
+        self,
+        poses: np.ndarray,
+        intrinsics: Intrinsics,
+        unknown_weight: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> Visibility:
+        """Voxels seen from P poses (P, 4, 4) at the rays of ``intrinsics``, one cast.
+
+        ``unknown_weight``: xy (n, 2) metres -> (n,) weights; each ray ending in unknown
+        space then counts its weight at its end point (``Visibility.unknown`` float64)
+        instead of 1."""
+        rays, ids, unknown, t = self._cast(poses, intrinsics)
+        missed = (~np.isfinite(t)).sum(1)
+        if unknown_weight is None:
+            return Visibility(ids, unknown.sum(1), missed)
+        p, r = np.nonzero(unknown)
+        ends = rays[p, r, :2] + t[p, r, None] * rays[p, r, 3:5]
+        weights = np.bincount(p, np.asarray(unknown_weight(ends), np.float64), len(ids))
+        return Visibility(ids, weights, missed)
 
     def render(self, pose: np.ndarray, intrinsics: Intrinsics) -> MapRender:
         """The map from ``pose`` (4, 4) at the full resolution of ``intrinsics``."""

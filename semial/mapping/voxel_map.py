@@ -306,6 +306,10 @@ class VoxelMap:
         """ids (n,) -> class probabilities (n, K) float32 (rows sum to 1)."""
         return np.exp(self._log_probs[self._check_ids(ids)])
 
+    def classes_of(self, ids: np.ndarray) -> np.ndarray:
+        """ids (n,) -> most probable class (n,) uint8."""
+        return self._labels[self._check_ids(ids)]
+
     def hits_of(self, ids: np.ndarray) -> np.ndarray:
         """ids (n,) -> fused pixel counts (n,) uint32."""
         return self._hits[self._check_ids(ids)]
@@ -622,10 +626,12 @@ class VoxelMap:
             self._surface = Surface(self)
         return self._surface
 
-    def visible(self, poses: np.ndarray, intrinsics: Intrinsics):
+    def visible(self, poses: np.ndarray, intrinsics: Intrinsics, unknown_weight=None):
         """Voxels seen from each of P poses (P, 4, 4) at the rays of ``intrinsics`` (pass a
-        reduced camera, e.g. ``intrinsics.scaled(0.25)``) -> :class:`Visibility`."""
-        return self.surface.visible(poses, intrinsics)
+        reduced camera, e.g. ``intrinsics.scaled(0.25)``) -> :class:`Visibility`;
+        ``unknown_weight`` (xy (n, 2) metres -> (n,)) weighs the rays ending in unknown
+        space (:meth:`~semial.mapping.surface.Surface.visible`)."""
+        return self.surface.visible(poses, intrinsics, unknown_weight)
 
     def render(self, pose: np.ndarray, intrinsics: Intrinsics):
         """Render the map from ``pose`` -> :class:`MapRender` (labels, probs, uncertainty,

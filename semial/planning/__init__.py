@@ -29,10 +29,10 @@ from semial.planning.paths import (
     PathPlannerConfig,
     PathPlanningError,
 )
+from semial.planning.prior import UnknownPrior
 from semial.planning.sampling import SamplingConfig, SamplingPlanner
 
 __all__ = [
-    "PLANNERS",
     "CoverageConfig",
     "CoveragePlanner",
     "FrontierConfig",
@@ -46,6 +46,7 @@ __all__ = [
     "NoPathError",
     "OptimisationConfig",
     "OptimisationPlanner",
+    "PLANNERS",
     "PathPlannerConfig",
     "PathPlanningError",
     "Planner",
@@ -54,6 +55,7 @@ __all__ = [
     "SamplingConfig",
     "SamplingPlanner",
     "StartError",
+    "UnknownPrior",
     "check_start",
     "planner_config",
 ]

@@ -70,6 +70,12 @@ class PlanningContext:
     map: Any = None
     """The voxel map of map-based planners (``semial.mapping``), updated by the mission
     loop between legs; None for planners whose config has ``uses_map = False``."""
+    unknown_prior: Any = None
+    """A :class:`semial.planning.prior.UnknownPrior` that weighs unknown space by the
+    model's expected uncertainty there; None: unknown space is worth the same everywhere."""
+    class_counts: np.ndarray | None = None
+    """(K,) training images' worth per class that a replay buffer lends to every observed
+    voxel of the class (:mod:`semial.planning.prior`); None: nothing lent."""
 
     @classmethod
     def from_scene(

@@ -33,6 +33,13 @@ voxels (1 when nothing is observed), so an unknown ray is worth an average obser
 whether the model reports entropy or mutual information, and content more uncertain than
 average beats exploration.
 
+What was learnt before (:mod:`semial.planning.prior`, from the planning context): with an
+``unknown_prior``, a ray ending in unknown space counts the prior's relative value at its
+end point instead of 1 (``N_unknown`` becomes a weighted sum), so the first mission over a
+new world already heads where the carried model expects to be unsure; with
+``class_counts``, ``n_v`` of an observed voxel includes the training images' worth of its
+mapped class in the replay buffer, so what the buffer covers is worth less.
+
 Sequences. Along a path of H waypoints (CMA-ES, MCTS rollouts) the training counts are
 forward-simulated: every ray of waypoint j adds ``simulated_count`` to the count of the
 voxel it ends in for the later waypoints of the same path (once per voxel in ``count="voxel"``
@@ -240,6 +247,10 @@ class InformationModel:
         self.map = None
         self._simulated = MissionMemory()
         self.c_u = config.unknown_bonus
+        self.prior = ctx.unknown_prior
+        self.class_counts = (
+            None if ctx.class_counts is None else np.asarray(ctx.class_counts, np.float64)
+        )
 
     def refresh(self, vmap, memory: MissionMemory | None = None) -> None:
         """Take the map (its layers are read when scoring), a copy of the mission's
@@ -251,10 +262,13 @@ class InformationModel:
 
     def layers(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ids (n,) observed voxel ids -> (uncertainty (n,), training counts (n,) with the
-        mission's simulated counts) float64."""
+        counts a replay buffer lends to the voxel's class and the mission's simulated
+        counts) float64."""
         vmap = self.map
         u = vmap.uncertainty_of(ids).astype(np.float64)
         n = vmap.train_count_of(ids).astype(np.float64)
+        if self.class_counts is not None:
+            n = n + self.class_counts[vmap.classes_of(ids)]
         if len(self._simulated):
             n = n + self._simulated.count_of(ids)
         return u, n
@@ -272,7 +286,8 @@ class InformationModel:
         p = np.asarray(positions, np.float64).reshape(-1, 3)
         if not len(p):
             return Views(p, np.zeros((0, k.width * k.height), np.int64), np.zeros(0))
-        vis = vmap.visible(nadir_poses(p, yaw_deg), k)
+        weight = None if self.prior is None else self.prior.relative
+        vis = vmap.visible(nadir_poses(p, yaw_deg), k, weight)
         return Views(p, np.asarray(vis.voxel_ids, np.int64), np.asarray(vis.unknown, np.float64))
 
     def unknown_after(

@@ -188,6 +188,27 @@ def test_metrics_hold_only_what_the_config_decides(smoke_run):
         assert 0 < row["train_steps"] <= 40 and row["train_steps"] % 10 == 0
 
 
+def test_the_overview_prior_steers_mission_0_and_is_read_back_on_resume(smoke_run, tmp_path):
+    import numpy as np
+
+    plain, _ = smoke_run
+    out = tmp_path / "informed"
+    result = run_campaign(smoke(threads=1, knowledge={"prior": "overview"}), out, progress=False)
+    with np.load(out / "prior.npz") as prior:
+        grid, cell = prior["grid"], float(prior["cell_m"])
+    assert grid.ndim == 2 and np.all(np.isfinite(grid)) and grid.max() > grid.min() >= 0
+    assert cell > 0
+    with np.load(plain / "paths/mission_00.npz") as a, np.load(out / "paths/mission_00.npz") as b:
+        assert not np.array_equal(a["waypoints"], b["waypoints"])  # the prior reached the planner
+    resumed = run_campaign(None, out, resume=True, progress=False)
+    assert resumed.rows == result.rows
+    (out / "prior.npz").write_bytes(b"cut")
+    before = _listing(out)
+    with pytest.raises(RunFolderError, match="prior.npz"):
+        run_campaign(None, out, resume=True, progress=False)
+    assert _listing(out) == before  # named before anything is written
+
+
 MISSION_0_MOMENTS = (  # (a file of mission 0 on disk, then up to this many seconds more)
     ("frames/mission_00/0001.npz", 0.5),  # flying
     ("labels/mission_00.npz", 3.0),  # training (about 6 s)
