@@ -141,6 +141,40 @@ def test_a_reservoir_keeps_its_size_and_its_images_join_the_next_deployment(tmp_
 
 
 @pytest.mark.slow
+def test_each_deployment_plans_with_the_carried_models_overview_prior(tmp_path):
+    from semial.campaign.campaign import _predictor
+    from semial.campaign.knowledge import overview_prior
+    from semial.campaign.run_folder import RunFolder
+    from semial.campaign.world import TEST_SEED, World
+    from semial.model import load_checkpoint
+
+    base = two_worlds()
+    know = {"knowledge": {"prior": "overview", "buffer_weight": 0.05}}
+    seq = replace(base, campaign=with_overrides(base.campaign, know), memory="reservoir")
+    root = tmp_path / "informed"
+    run_sequence(seq, root, progress=False)
+    second = root / "deployment_01"
+    config = RunFolder.stored_config(second)
+    assert config.knowledge.buffer_weight == 0.05 and config.retraining.replay
+    # deployment 1's prior: deployment 0's final model on deployment 1's world
+    world = World(config)
+    carried = load_checkpoint(RunFolder.checkpoint_path(root / "deployment_00", 0)).model
+    expected = overview_prior(
+        world.area,
+        world.renderer,
+        world.intrinsics,
+        config.mission.altitude_m,
+        world.ctx.ground_z_m,
+        config.knowledge.overview_coarsening,
+        lambda rgb: _predictor(config, carried)(rgb, seed=TEST_SEED).mutual_info,
+    )
+    with np.load(second / "prior.npz") as saved, np.load(root / "deployment_00/prior.npz") as a:
+        grid, first = saved["grid"], a["grid"]
+    np.testing.assert_allclose(grid, expected.grid, rtol=1e-5, atol=1e-7)
+    assert grid.shape != first.shape or not np.allclose(grid, first)  # another world, model
+
+
+@pytest.mark.slow
 def test_the_uncertain_memory_scores_images_by_the_deployments_final_model(tmp_path):
     from semial.campaign.campaign import image_uncertainty
     from semial.campaign.memory import load_buffer
