@@ -25,6 +25,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from semial.campaign.clicks import Answers
 from semial.campaign.config import CampaignConfig
 from semial.campaign.frames import FrameStore
+from semial.campaign.knowledge import buffer_class_counts, overview_prior
 from semial.campaign.labels import (
     add_training_counts,
     human_seconds,
@@ -52,7 +53,7 @@ from semial.mapping.threads import torch_threads
 from semial.metrics import score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
-from semial.planning import PlanningContext
+from semial.planning import PlanningContext, UnknownPrior
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
 from semial.training import MODEL_PRESETS, LabelledSet, Sample, TrainConfig, train
@@ -660,9 +661,6 @@ def _knowledge(
     """The planners' prior knowledge (``config.knowledge``, :mod:`semial.campaign.knowledge`):
     the overview prior is made from the model mission 0 starts with and kept in the run
     folder (``prior.npz``), so a resume plans with the one read back (``saved_prior``)."""
-    from semial.campaign.knowledge import buffer_class_counts, overview_prior
-    from semial.planning.prior import UnknownPrior
-
     know = config.knowledge
     out: dict = {"unknown_prior": None, "class_counts": None}
     if know.prior == "overview":
@@ -671,6 +669,7 @@ def _knowledge(
         else:
             with console.status("the starting model on the area's overview"):
                 m = config.mission
+                predict = _predictor(config, model)
                 prior = overview_prior(
                     world.area,
                     world.renderer,
@@ -678,7 +677,7 @@ def _knowledge(
                     m.altitude_m,
                     world.ctx.ground_z_m,
                     know.overview_coarsening,
-                    lambda rgb: _predictor(config, model)(rgb, seed=TEST_SEED).mutual_info,
+                    lambda rgb: predict(rgb, seed=TEST_SEED).mutual_info,
                 )
             write_atomic(run.prior_path, lambda f: np.savez_compressed(f, **prior.to_arrays()))
             out["unknown_prior"] = prior

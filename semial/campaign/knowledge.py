@@ -23,9 +23,10 @@ import math
 import cv2
 import numpy as np
 
+from semial.mapping import backproject
 from semial.planning.prior import UnknownPrior
 from semial.training import IGNORE_INDEX, Sample
-from sim3d.camera import Intrinsics, camera_pose, ray_directions
+from sim3d.camera import Intrinsics, camera_pose
 from sim3d.render import Renderer
 from sim3d.scene import Scene
 
@@ -76,17 +77,14 @@ def overview_prior(
     cell = footprint / CELLS_PER_TILE
     nx, ny = (max(1, math.ceil(s / cell - 1e-9)) for s in area.size_m)
     total, count = np.zeros(nx * ny), np.zeros(nx * ny)
-    rays = ray_directions(coarse).reshape(-1, 3).astype(np.float64)
     for start in range(0, len(frames), 8):  # bounded memory for MC inference
         batch = uncertainty(rgb[start : start + 8])
         for f, u in zip(frames[start : start + 8], batch, strict=True):
             u = cv2.resize(np.asarray(u, np.float32), low, interpolation=cv2.INTER_AREA)
-            depth = f.depth.reshape(-1).astype(np.float64)
-            ok = np.isfinite(depth)
-            ground = rays[ok] * depth[ok, None] @ f.pose[:3, :3].T + f.pose[:3, 3]
+            ground, pix = backproject(f.depth, f.pose, coarse)
             i = np.clip((ground[:, 0] / cell).astype(np.int64), 0, nx - 1)
             j = np.clip((ground[:, 1] / cell).astype(np.int64), 0, ny - 1)
-            total += np.bincount(j * nx + i, u.reshape(-1)[ok], nx * ny)
+            total += np.bincount(j * nx + i, u.reshape(-1)[pix], nx * ny)
             count += np.bincount(j * nx + i, None, nx * ny)
     seen = count > 0
     grid = np.full(nx * ny, total[seen].sum() / max(count[seen].sum(), 1.0))
