@@ -36,6 +36,13 @@ What it does, every sweep driver in its own subprocess with a cache of its own (
 
 It prints one line per round and the totals; the exit code is 1 if any check failed.
 
+Resumable: after the uninterrupted runs and after every finished round the counts so far,
+the seeded draws' state and the reference are kept in ``--work`` (``progress.json``).
+Rerunning the command with the same ``--work`` (and the same ``--trials``, ``--missions``
+and ``--seed``) goes on after the last finished round; a round cut short is run again
+from its start, and its kills are not counted twice. ``--kills`` and ``--node-kills``
+may be raised on a rerun.
+
 With ``--node-kills N`` it then runs rounds on a local multi-node
 ``ray.cluster_utils.Cluster`` (a head node without CPUs and two worker nodes of one CPU,
 the driver connected by ``--address``) and removes a random worker node without grace N
@@ -61,8 +68,11 @@ from pathlib import Path
 
 import psutil
 
+from sim3d.files import write_atomic
+
 ROOT = Path(__file__).resolve().parents[1]
 DRIVER_KILL_CHANCE = 0.5
+PROGRESS = "progress.json"
 STRAY_GRACE_S = 15.0
 
 
@@ -154,13 +164,42 @@ class Chaos:
     def __init__(self, args, env: dict, reference: Path, window_s: float) -> None:
         self.args, self.env, self.reference, self.window_s = args, env, reference, window_s
         self.rng = random.Random(args.seed)
-        self.kills: Counter = Counter()  # ("driver" | "worker", phase) -> count
+        self.kills: Counter = Counter()  # ("driver" | "worker" | "node", phase) -> count
         self.lost = 0
         self.problems: list[str] = []
         self.strays = 0
         self.differing = 0
         self.trials_checked = 0
         self.left: list[str] = []
+        self.rounds = 0  # finished rounds of worker and driver kills
+        self.node_rounds = 0  # finished rounds of node kills
+
+    # --- progress kept between runs of the script ------------------------------------------
+    def state(self) -> dict:
+        """Everything a rerun needs to go on after the last finished round."""
+        version, internal, gauss = self.rng.getstate()
+        return {
+            "rounds": self.rounds,
+            "node_rounds": self.node_rounds,
+            "kills": [[kind, phase, n] for (kind, phase), n in sorted(self.kills.items())],
+            "lost": self.lost,
+            "problems": self.problems,
+            "strays": self.strays,
+            "differing": self.differing,
+            "trials_checked": self.trials_checked,
+            "left": self.left,
+            "rng": [version, list(internal), gauss],
+        }
+
+    def restore(self, state: dict) -> None:
+        """Take back :meth:`state`."""
+        self.rounds, self.node_rounds = state["rounds"], state["node_rounds"]
+        self.kills = Counter({(kind, phase): n for kind, phase, n in state["kills"]})
+        self.lost, self.problems, self.strays = state["lost"], state["problems"], state["strays"]
+        self.differing, self.trials_checked = state["differing"], state["trials_checked"]
+        self.left = state["left"]
+        version, internal, gauss = state["rng"]
+        self.rng.setstate((version, tuple(internal), gauss))
 
     def look(self, out: Path, best: dict[str, int]) -> None:
         """Read the mission counts; a count below the best seen so far is a lost mission."""
@@ -185,6 +224,7 @@ class Chaos:
 
     def round(self, index: int, spec: Path) -> None:
         out = self.args.work / f"round_{index:02d}"
+        shutil.rmtree(out, ignore_errors=True)  # a round an earlier run of this script cut short
         best: dict[str, int] = {}
         drivers = 0
         made = 0
@@ -220,6 +260,7 @@ class Chaos:
         cluster dies) and a fresh node joins for each; Ray retries the trials that were
         on it, which resume at their last completed mission."""
         out = self.args.work / f"nodes_{index:02d}"
+        shutil.rmtree(out, ignore_errors=True)
         best: dict[str, int] = {}
         drivers = 0
         made = 0
@@ -311,7 +352,13 @@ class Chaos:
         return True
 
 
-def run_node_rounds(chaos: Chaos, spec: Path) -> None:
+def save_progress(progress: Path, run: dict, chaos: Chaos) -> None:
+    """Keep the run's setup (settings, T, whether two uninterrupted sweeps agreed, the Ray
+    session folders there were before) and the counts after the last finished round."""
+    write_atomic(progress, json.dumps({**run, "chaos": chaos.state()}, indent=1))
+
+
+def run_node_rounds(chaos: Chaos, spec: Path, progress: Path, run: dict) -> None:
     """Node rounds on a local multi-node cluster: a head node without CPUs (it runs no
     trial, as a cluster's head often does) and two worker nodes of one CPU each."""
     from ray.cluster_utils import Cluster
@@ -321,10 +368,10 @@ def run_node_rounds(chaos: Chaos, spec: Path) -> None:
     session = Path(cluster.head_node.get_session_dir_path())
     nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
     try:
-        index = 0
         while chaos.node_kills() < chaos.args.node_kills:
-            chaos.node_round(index, spec, cluster, nodes)
-            index += 1
+            chaos.node_round(chaos.node_rounds, spec, cluster, nodes)
+            chaos.node_rounds += 1
+            save_progress(progress, run, chaos)
     finally:
         cluster.shutdown()
         shutil.rmtree(session, ignore_errors=True)  # the cluster is this script's
@@ -354,37 +401,60 @@ def main() -> int:
         PYTHONPATH=str(ROOT),
     )
     spec = args.work / "spec.toml"
-    spec.write_text(spec_text(args.trials, args.missions))
-    sessions_before = ray_sessions()
+    progress = args.work / PROGRESS
+    setup = {"trials": args.trials, "missions": args.missions, "seed": args.seed}
     print(f"work folder {args.work}; {args.trials} smoke trials of {args.missions} missions")
-
     reference = args.work / "reference"
-    times = []
-    for out in (args.work / "warmup", reference):
-        t0 = time.perf_counter()
-        done = subprocess.run(sweep_cmd(spec, out), env=env, capture_output=True, text=True)
-        if done.returncode != 0:
-            raise SystemExit(f"uninterrupted sweep failed:\n{done.stderr[-3000:]}")
-        times.append(time.perf_counter() - t0)
-    same = all(
-        (args.work / "warmup" / t.name / "metrics.csv").read_bytes()
-        == (t / "metrics.csv").read_bytes()
-        for t in trial_dirs(reference)
-    )
-    shutil.rmtree(args.work / "warmup")
-    window = times[1]
-    print(
-        f"uninterrupted: {times[0]:.0f} s (building the caches), then {window:.0f} s (T); "
-        f"two uninterrupted sweeps identical: {'yes' if same else 'NO'}",
-        flush=True,
-    )
-    chaos = Chaos(args, env, reference, window)
-    index = 0
+    if progress.is_file():
+        kept = json.loads(progress.read_text())
+        if kept["setup"] != setup:
+            raise SystemExit(
+                f"{args.work} holds a chaos run of {kept['setup']}, not {setup}: "
+                "rerun with those settings to go on, or give another --work"
+            )
+        run = {key: kept[key] for key in ("setup", "same", "window_s", "sessions")}
+        same, window = run["same"], run["window_s"]
+        sessions_before = {Path(p) for p in run["sessions"]}
+        chaos = Chaos(args, env, reference, window)
+        chaos.restore(kept["chaos"])
+        print(
+            f"going on after {chaos.rounds} round(s) and {chaos.node_rounds} node round(s): "
+            f"{sum(chaos.kills.values())} kills so far; T = {window:.0f} s",
+            flush=True,
+        )
+    else:
+        spec.write_text(spec_text(args.trials, args.missions))
+        sessions_before = ray_sessions()
+        times = []
+        for out in (args.work / "warmup", reference):
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            done = subprocess.run(sweep_cmd(spec, out), env=env, capture_output=True, text=True)
+            if done.returncode != 0:
+                raise SystemExit(f"uninterrupted sweep failed:\n{done.stderr[-3000:]}")
+            times.append(time.perf_counter() - t0)
+        same = all(
+            (args.work / "warmup" / t.name / "metrics.csv").read_bytes()
+            == (t / "metrics.csv").read_bytes()
+            for t in trial_dirs(reference)
+        )
+        shutil.rmtree(args.work / "warmup")
+        window = times[1]
+        print(
+            f"uninterrupted: {times[0]:.0f} s (building the caches), then {window:.0f} s (T); "
+            f"two uninterrupted sweeps identical: {'yes' if same else 'NO'}",
+            flush=True,
+        )
+        chaos = Chaos(args, env, reference, window)
+        sessions = sorted(str(p) for p in sessions_before)
+        run = {"setup": setup, "same": same, "window_s": window, "sessions": sessions}
+        save_progress(progress, run, chaos)
     while chaos.total() < args.kills:
-        chaos.round(index, spec)
-        index += 1
+        chaos.round(chaos.rounds, spec)
+        chaos.rounds += 1
+        save_progress(progress, run, chaos)
     if args.node_kills:
-        run_node_rounds(chaos, spec)
+        run_node_rounds(chaos, spec, progress, run)
     time.sleep(2.0)
     sessions_left = sorted(str(p) for p in ray_sessions() - sessions_before)
     by_kind = Counter(kind for kind, _ in chaos.kills.elements())
