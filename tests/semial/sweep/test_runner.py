@@ -176,6 +176,30 @@ def test_finished_trials_kept_as_their_small_files_count_as_finished(grid_sweep,
         assert load_run(kept / trial).rows == load_run(out / trial).rows
 
 
+def test_a_driver_killed_while_writing_the_report_leaves_nothing_after_the_rerun(
+    grid_sweep, tmp_path
+):
+    # The chaos run (benchmarks/chaos_sweep.py) once found a driver SIGKILLed inside
+    # write_report: its temporary report folder stayed beside the report for good.
+    import shutil
+
+    out, _ = grid_sweep
+    killed = tmp_path / "killed"
+    shutil.copytree(out, killed)
+    shutil.rmtree(killed / "report")
+    (killed / ".report.6pirgyhg.tmp").mkdir()
+    (killed / ".report.6pirgyhg.tmp" / "curves_vs_images.png").write_bytes(b"half a png")
+    (killed / ".results.csv.k2j1.tmp").write_text("trial,mis")
+    trials = {t: listing(killed / t) for t in ("coverage-seed0", "frontier-seed1")}
+    result = run_sweep(parse_spec(GRID), killed)
+    assert not result.failed
+    assert not list(killed.rglob("*.tmp"))
+    assert (killed / "report" / "report.md").read_text() == (
+        out / "report" / "report.md"
+    ).read_text()
+    assert {t: listing(killed / t) for t in trials} == trials  # no trial ran again
+
+
 def test_a_second_driver_of_a_sweep_folder_is_refused(grid_sweep):
     import ray
 
