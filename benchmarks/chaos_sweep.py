@@ -39,9 +39,12 @@ It prints one line per round and the totals; the exit code is 1 if any check fai
 Resumable: after the uninterrupted runs and after every finished round the counts so far,
 the seeded draws' state and the reference are kept in ``--work`` (``progress.json``).
 Rerunning the command with the same ``--work`` (and the same ``--trials``, ``--missions``
-and ``--seed``) goes on after the last finished round; a round cut short is run again
-from its start, and its kills are not counted twice. ``--kills`` and ``--node-kills``
-may be raised on a rerun.
+and ``--seed``) goes on after the last finished round; a round cut short (this script
+killed, or the machine's session ended) is run again from its start, after the Ray
+instance its driver left is ended as the next driver would end it, and its kills are not
+counted twice. ``--kills`` and ``--node-kills`` may be raised on a rerun. (In the node
+rounds the cluster is this script's own: stopped there, its processes stay until ``ray
+stop --force``.)
 
 With ``--node-kills N`` it then runs rounds on a local multi-node
 ``ray.cluster_utils.Cluster`` (a head node without CPUs and two worker nodes of one CPU,
@@ -224,7 +227,7 @@ class Chaos:
 
     def round(self, index: int, spec: Path) -> None:
         out = self.args.work / f"round_{index:02d}"
-        shutil.rmtree(out, ignore_errors=True)  # a round an earlier run of this script cut short
+        drop_cut_round(out)
         best: dict[str, int] = {}
         drivers = 0
         made = 0
@@ -260,7 +263,7 @@ class Chaos:
         cluster dies) and a fresh node joins for each; Ray retries the trials that were
         on it, which resume at their last completed mission."""
         out = self.args.work / f"nodes_{index:02d}"
-        shutil.rmtree(out, ignore_errors=True)
+        drop_cut_round(out)
         best: dict[str, int] = {}
         drivers = 0
         made = 0
@@ -350,6 +353,18 @@ class Chaos:
                 break
             time.sleep(0.2)
         return True
+
+
+def drop_cut_round(out: Path) -> None:
+    """Delete the folder of a round an earlier run of this script was stopped in, after
+    ending the local Ray instance its driver left, as the next driver of that folder would
+    (``semial.sweep.runner``): a stopped run of this script leaves nothing behind."""
+    if not out.is_dir():
+        return
+    from semial.sweep.runner import _end_stale_instance
+
+    _end_stale_instance(out)
+    shutil.rmtree(out)
 
 
 def save_progress(progress: Path, run: dict, chaos: Chaos) -> None:

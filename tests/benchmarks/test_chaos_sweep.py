@@ -81,3 +81,21 @@ def test_a_work_folder_of_other_settings_is_refused_in_one_line(tmp_path):
         "or give another --work"
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == [chaos_sweep.PROGRESS]
+
+
+def test_a_round_cut_short_goes_with_the_ray_instance_its_driver_left(tmp_path, monkeypatch):
+    # The script stopped mid-round: its driver's Ray session folder is ended as the next
+    # driver of that folder would end it, then the round's folder goes; a rerun starts it anew.
+    from semial.sweep.runner import SESSION_FILE
+
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    session = tmp_path / "raytmp" / "ray" / "session_2026-12-24_07-00-00_000001_4242"
+    (session / "logs").mkdir(parents=True)
+    other = session.with_name("session_2026-12-24_07-00-01_000002_4243")  # someone else's
+    other.mkdir()
+    cut = tmp_path / "round_03"
+    (cut / "frontier-seed0").mkdir(parents=True)
+    (cut / SESSION_FILE).write_text(str(session))
+    chaos_sweep.drop_cut_round(cut)
+    assert not cut.exists() and not session.exists() and other.exists()
+    chaos_sweep.drop_cut_round(cut)  # nothing there: nothing happens
