@@ -250,6 +250,8 @@ def bench_300(quick: bool) -> None:
     # Pseudo labels at stored poses.
     agree = []
     ms_list = []
+    caster = vmap.surface.caster
+    rays0, casts0 = caster.rays_cast, caster.scene_casts
     for _, p, _, _, lab in frames[::4][:10]:
         t = time.perf_counter()
         out = vmap.render(p, cam)
@@ -264,6 +266,11 @@ def bench_300(quick: bool) -> None:
         f"(numpy z-buffer splat, 60 m crop: {bms:7.1f}; target <= 30)"
     )
     print(f"  pseudo labels agreeing with ground truth: {np.mean(agree) * 100:.1f} %")
+    print(
+        "  scene casts per ray in those renders: "
+        f"{(caster.scene_casts - casts0) / (caster.rays_cast - rays0):.2f} "
+        "(1: each ray cast once, against the scene it hits)"
+    )
 
 
 def bench_900(quick: bool) -> None:

@@ -9,7 +9,10 @@ frames (the 300 m town's whole pass) and after the world's whole pass:
 * fusion of a frame of new ground; the surface update that follows it (the map's changed
   tiles re-meshed and rebuilt: ``Surface.update(build=True)`` plus the extra time of the
   first render after it); the render of pseudo labels at the frame's pose (400 x 400);
-  visibility of 64 seeded candidates over the whole map (100 x 100 rays each);
+  visibility of 64 seeded candidates over the whole map (100 x 100 rays each); renders at
+  8 stored poses and how often their rays were cast against a scene ("casts per ray": 1
+  where each ray goes to the scene it hits first; a ray whose first scene it misses is
+  cast again against the next);
 * one replan (``next_leg``) of each map-based planner from the vehicle's position: the
   first of a fresh planner and the median of the next two (a mission's steady state);
 * memory: the process's resident memory grown since the start (scene rasters, renderer,
@@ -80,8 +83,11 @@ class _OneScene:
 
     def __init__(self, scene) -> None:
         self.scene = scene
+        self.rays_cast = self.scene_casts = 0  # each ray cast once, as BlockCaster counts
 
     def cast(self, rays: np.ndarray, frame: tuple[int, int] | None = None) -> np.ndarray:
+        self.rays_cast += len(rays)
+        self.scene_casts += len(rays)
         return self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
 
 
@@ -145,9 +151,12 @@ class World:
         out = {"visibility": 64e3 / ms(lambda: self.map.visible(self.candidates, small), 3)}
         for pose in self.stored:  # the first render builds what it reaches
             self.map.render(pose, self.camera)
+        caster = self.map.surface.caster
+        rays0, casts0 = caster.rays_cast, caster.scene_casts
         out["render"] = float(
             np.median([ms(lambda p=p: self.map.render(p, self.camera), 3) for p in self.stored])
         )
+        out["casts per ray"] = (caster.scene_casts - casts0) / (caster.rays_cast - rays0)
         return out
 
     def measure(self, prefix: str) -> dict[str, float]:
@@ -327,7 +336,8 @@ def main() -> None:
                 holds.append(ratio <= max_ratio)
                 note += f"{', ' if note else ''}ratio <= {max_ratio:g}"
             note += ": " + ("holds" if all(holds) else "MISSED")
-        print(f"{key:<38}{va:>11.1f}{vb:>11.1f}{ratio:>8.2f}  {note}")
+        digits = 2 if key.endswith("per ray") else 1
+        print(f"{key:<38}{va:>11.{digits}f}{vb:>11.{digits}f}{ratio:>8.2f}  {note}")
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 

@@ -143,6 +143,11 @@ class BlockCaster:
         self._casts = 0
         self.builds = 0
         """Scenes built so far (a counter)."""
+        self.rays_cast = 0
+        """Rays given to :meth:`cast` so far (a counter)."""
+        self.scene_casts = 0
+        """Rays cast against a scene so far (a counter): over :attr:`rays_cast`, how often a
+        ray was cast, ~1 where routing sends each ray to the scene it hits first."""
 
     @property
     def num_triangles(self) -> int:
@@ -276,6 +281,7 @@ class BlockCaster:
         which makes routing cheaper; the hits are the same."""
         rays = np.ascontiguousarray(rays, np.float32).reshape(-1, 6)
         n = len(rays)
+        self.rays_cast += n
         t = np.full(n, np.inf, np.float32)
         # Room for this cast's new scenes: merge the units changed longest ago first.
         while len(self._scenes) > 0.75 * self.max_scenes and self._split.any():
@@ -325,6 +331,7 @@ class BlockCaster:
         hits in ``t``."""
         starts, order = kernels.group(holder[pairs], self.nb + self.num_units)
         sel = pair_ray[pairs][order]
+        self.scene_casts += len(sel)
         whole = len(sel) == len(rays) and np.count_nonzero(np.diff(starts)) == 1
         sub = rays if whole else kernels.gather(rays, sel)  # one scene, every ray: no gather
         hit = np.empty(len(sel), np.float32)

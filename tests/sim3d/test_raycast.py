@@ -161,6 +161,23 @@ def test_route_lists_the_blocks_a_ray_meets_in_order():
     np.testing.assert_allclose(t, [9.5, 7.5, np.inf, np.inf, np.inf], rtol=1e-6)
 
 
+def test_the_caster_counts_how_often_a_ray_is_cast():
+    """Block 0 flat at z 0.5 but given the loose range 0..5 (a box may be larger than its
+    triangles), block 1 flat at z 2.5 (range 2..3): a ray passing through block 0's box
+    high above its triangles into block 1 is cast twice, first against block 0 (a miss)."""
+
+    def block(b):
+        return grid_mesh(np.full((5, 5), 0.5 + 2.0 * b), 4.0 * b, 0.0)
+
+    caster = BlockCaster(np.array([0.0, 4.0, 8.0]), np.array([0.0, 4.0]), block)
+    caster.set_zrange([0, 1], [0.0, 2.0], [5.0, 3.0])
+    down = [1.0, 2.0, 10.0, 0.0, 0.0, -1.0]  # onto block 0: one cast
+    across = [1.0, 2.0, 6.0, 5.0, 0.0, -3.5]  # over block 0 (z 3.9 at x 4), onto block 1
+    t = caster.cast(np.array([down, across], np.float32))
+    np.testing.assert_allclose(t, [9.5, 1.0], rtol=1e-6)  # across: z 6 - 3.5 t = 2.5
+    assert (caster.rays_cast, caster.scene_casts) == (2, 3)
+
+
 def test_quads_and_bad_grids():
     np.testing.assert_array_equal(quad_triangles(2), [[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
     with pytest.raises(ValueError, match="ascending"):
