@@ -178,29 +178,32 @@ class Chaos:
         self.node_rounds = 0  # finished rounds of node kills
 
     # --- progress kept between runs of the script ------------------------------------------
+    COUNTS = (
+        "rounds",
+        "node_rounds",
+        "lost",
+        "problems",
+        "strays",
+        "differing",
+        "trials_checked",
+        "left",
+    )
+    """The plain attributes a rerun takes back as they are (besides kills and the draws)."""
+
     def state(self) -> dict:
         """Everything a rerun needs to go on after the last finished round."""
         version, internal, gauss = self.rng.getstate()
         return {
-            "rounds": self.rounds,
-            "node_rounds": self.node_rounds,
+            **{name: getattr(self, name) for name in self.COUNTS},
             "kills": [[kind, phase, n] for (kind, phase), n in sorted(self.kills.items())],
-            "lost": self.lost,
-            "problems": self.problems,
-            "strays": self.strays,
-            "differing": self.differing,
-            "trials_checked": self.trials_checked,
-            "left": self.left,
             "rng": [version, list(internal), gauss],
         }
 
     def restore(self, state: dict) -> None:
         """Take back :meth:`state`."""
-        self.rounds, self.node_rounds = state["rounds"], state["node_rounds"]
+        for name in self.COUNTS:
+            setattr(self, name, state[name])
         self.kills = Counter({(kind, phase): n for kind, phase, n in state["kills"]})
-        self.lost, self.problems, self.strays = state["lost"], state["problems"], state["strays"]
-        self.differing, self.trials_checked = state["differing"], state["trials_checked"]
-        self.left = state["left"]
         version, internal, gauss = state["rng"]
         self.rng.setstate((version, tuple(internal), gauss))
 

@@ -36,6 +36,7 @@ __all__ = [
     "OutputError",
     "check_output_file",
     "check_output_folder",
+    "drop_temporaries",
     "locked",
     "new_folder",
     "replace_folder",
@@ -175,6 +176,21 @@ def check_output_file(
         raise OutputError(f"{path} is a folder; give the path of a {kind} file ({suffix})")
     if path.exists() and not force:
         raise OutputError(f"{path} exists; pass {flag} to replace it, or choose another name")
+
+
+def drop_temporaries(folder: str | os.PathLike) -> list[str]:
+    """Delete what :func:`write_atomic` and :func:`new_folder` leave in ``folder`` when their
+    process is killed mid-write: its ``.*.tmp`` files and folders -> their names. Call it only
+    while holding the folder's lock (or knowing no writer of it runs): a live writer's
+    temporary is indistinguishable from a dead one's."""
+    names = []
+    for tmp in sorted(Path(folder).glob(".*.tmp")):
+        if tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp)
+        else:
+            tmp.unlink()
+        names.append(tmp.name)
+    return names
 
 
 def new_folder(target: str | os.PathLike) -> Path:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sim3d.errors import UserError
-from sim3d.files import write_atomic
+from sim3d.files import drop_temporaries, write_atomic
 
 __all__ = ["FrameStore", "FrameStoreError", "StoredFrame"]
 
@@ -111,5 +111,4 @@ class FrameStore:
             if d.is_dir() and int(d.name.split("_")[1]) >= mission:
                 shutil.rmtree(d)
             elif d.is_dir():
-                for tmp in d.glob(".*.tmp"):  # left by a write that was cut off
-                    tmp.unlink()
+                drop_temporaries(d)  # left by a write that was cut off

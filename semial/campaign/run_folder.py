@@ -51,7 +51,13 @@ from semial.campaign.config import CampaignConfig, resolve_threads
 from semial.config_io import ConfigError, load_toml, write_toml_atomic
 from semial.model.device import resolve_device, resolve_precision
 from sim3d.errors import UserError
-from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
+from sim3d.files import (
+    FolderLock,
+    OutputError,
+    check_output_folder,
+    drop_temporaries,
+    write_atomic,
+)
 
 __all__ = [
     "HISTORY_COLUMNS",
@@ -316,15 +322,13 @@ class RunFolder:
 
     def _drop_unfinished(self) -> None:
         done = self.completed
-        for tmp in self.root.glob(".*.tmp"):  # a cut-off write of state.json or the tables
-            tmp.unlink()
+        drop_temporaries(self.root)  # a cut-off write of state.json, the tables or a report
         for sub in _PER_MISSION:
             folder = self.root / sub
             for path in folder.glob("mission_*"):
                 if int(path.name.split("_")[1].split(".")[0]) >= done:
                     path.unlink()
-            for tmp in folder.glob(".*.tmp"):  # left by a write that was cut off
-                tmp.unlink()
+            drop_temporaries(folder)  # left by a write that was cut off
         from semial.campaign.frames import FrameStore
 
         FrameStore(self.root / "frames").drop_missions_from(done)

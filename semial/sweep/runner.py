@@ -46,7 +46,13 @@ from semial.campaign.config import CampaignConfig
 from semial.campaign.tracking import read_status
 from semial.config_io import flatten, to_plain, write_toml_atomic
 from semial.sweep.spec import SweepSpec
-from sim3d.files import FolderLock, OutputError, check_output_folder, write_atomic
+from sim3d.files import (
+    FolderLock,
+    OutputError,
+    check_output_folder,
+    drop_temporaries,
+    write_atomic,
+)
 
 __all__ = [
     "MARKER",
@@ -316,7 +322,7 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
             _check_trial_configs(spec, out)
             if stored != spec.data:  # it adds trials: the folder continues
                 write_toml_atomic(marker, spec.data)
-            _drop_leftovers(out)
+            drop_temporaries(out)  # a killed driver's report or results.csv being written
             return
     exists = check_output_folder(out, marker=MARKER, kind="sweep folder", force=force)
     if exists:
@@ -328,23 +334,6 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
         shutil.rmtree(aside)
     out.mkdir(parents=True, exist_ok=True)
     write_toml_atomic(marker, spec.data)
-
-
-def _drop_leftovers(out: Path) -> list[str]:
-    """Delete the temporary files and folders (``.*.tmp``) a killed driver left in the
-    sweep folder ``out`` itself (a report or results.csv it was writing) -> their names.
-    Only a driver holding the folder's lock calls this, so no live writer owns them; the
-    trials' own run folders clean up after themselves on resume."""
-    import shutil
-
-    names = []
-    for tmp in sorted(out.glob(".*.tmp")):
-        if tmp.is_dir() and not tmp.is_symlink():
-            shutil.rmtree(tmp)
-        else:
-            tmp.unlink()
-        names.append(tmp.name)
-    return names
 
 
 def _check_trial_configs(spec: SweepSpec, out: Path) -> None:

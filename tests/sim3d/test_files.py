@@ -13,6 +13,7 @@ from sim3d.files import (
     OutputError,
     check_output_file,
     check_output_folder,
+    drop_temporaries,
     locked,
     new_folder,
     replace_folder,
@@ -210,3 +211,26 @@ def test_a_dropped_folder_lock_is_released(tmp_path):
     FolderLock(tmp_path).acquire()  # never released by hand: the object's end releases it
     with FolderLock(tmp_path):
         pass
+
+
+def test_drop_temporaries_deletes_what_killed_writers_left_and_nothing_else(tmp_path):
+    folder = tmp_path / "sweep"
+    (folder / ".report.6pirgyhg.tmp").mkdir(parents=True)  # new_folder's, mid-report
+    (folder / ".report.6pirgyhg.tmp" / "curves_vs_images.png").write_bytes(b"png")
+    (folder / ".results.csv.k2j1.tmp").write_text("trial,mission\n")  # write_atomic's
+    kept = {
+        "results.csv": "trial,mission\n",
+        ".ray-session": "pid 1 0.0",
+        "report/report.md": "# report\n",
+        "frontier-seed0/.state.json.x1.tmp": "{",  # a subfolder's: its owner drops it
+        "notes.tmp": "a user's file, not hidden",
+    }
+    for name, text in kept.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+
+    assert drop_temporaries(folder) == [".report.6pirgyhg.tmp", ".results.csv.k2j1.tmp"]
+    left = sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+    assert left == sorted(kept)
+    assert all((folder / name).read_text() == text for name, text in kept.items())
+    assert drop_temporaries(folder) == [] and drop_temporaries(tmp_path / "missing") == []

@@ -204,6 +204,8 @@ def test_resume_drops_what_a_cut_off_mission_left(run):
     (run.root / "maps" / ".mission_01.npz.k2j.tmp").write_bytes(b"half a map")
     (run.root / "frames" / "mission_00" / ".0001.npz.x7.tmp").write_bytes(b"half a frame")
     (run.root / ".state.json.q1w.tmp").write_text('{"missions": [')  # killed mid-commit
+    (run.root / ".report.a1b.tmp").mkdir()  # `semial demo` killed writing the run's report
+    (run.root / ".report.a1b.tmp" / "curves_vs_images.png").write_bytes(b"half a png")
     run.close()
 
     resumed = RunFolder.open(run.root, None, resume=True, force=False)
