@@ -25,7 +25,8 @@ view, take the at most 2 x 2 cells of their xy extent, longer ones walk the cell
 of pinhole frames (``cast(rays, frame=(h, w))``) are first routed by 8 x 8 pixel blocks:
 a block whose four corner rays' segments lie inside one cell has every ray's segment
 there (:func:`sim3d.raycast_kernels.frame_cells`), so its rays skip the per-ray test (36-100 % of
-a 400 x 400 nadir frame's rays on the 300 m town's 77 m units; ~3 ms of a ~25 ms cast).
+a 400 x 400 nadir frame's rays on the 300 m town, measured with 77 m units of 4 x 4 tiles;
+~3 ms of a ~25 ms cast).
 
 Casting, nearest first. Each ray is first cast against the scene it enters first; a ray
 whose hit lies no further than its next entry distance is done. The others are cast

@@ -60,9 +60,13 @@ __all__ = [
     "heightfield_quads",
 ]
 
-UNIT_TILES = 4
-"""Tiles per side of a merged scene (see :mod:`sim3d.raycast`): 4 x 4 tiles of 64 columns
-at 0.3 m are 77 m squares, 144 of them over a 900 m map."""
+UNIT_TILES = 8
+"""Tiles per side of a merged scene (see :mod:`sim3d.raycast`): 8 x 8 tiles of 64 columns
+at 0.3 m are 154 m squares, 36 of them over a 900 m map. Against 4 x 4 units (A/B runs of
+``benchmarks/bench_mapping.py`` and ``bench_scale.py``, docs/results/scale/README.md) the
+pseudo-label render is ~18 % faster on a 300 m town and the median update no slower,
+since fewer rays cross a unit's edge; the price is a slower worst update, when a unit
+that fusion changed is merged again (four times the triangles)."""
 MERGE_AFTER = 2
 """Updates after which a unit that fusion no longer changes is cast merged again: tiles cast
 on their own cost rays about twice as much as merged scenes, and a unit is rebuilt once."""
