@@ -9,7 +9,8 @@ entropy, backward, AdamW step: the trainer's own ``train_step``) in ms. Each fig
 comes with its arithmetic (GFLOP, counted by ``torch.utils.flop_counter``, which counts
 a transposed or dilated convolution as a dense one), the rate it reached (GFLOP/s), that
 rate as a share of this device's practical peak in that precision (the faster of a
-1024^2 and a 2048^2 matmul timed in the same run; a convolution can beat it slightly)
+1024^2 and a 2048^2 matmul timed in the same run; a convolution can beat it slightly;
+where the device has no bfloat16 instructions, bfloat16 shares are of the float32 peak)
 and the ratio to float32 eager NCHW. The T sequential passes of one input (the
 reference's way) are timed once per preset, in float32 eager.
 On CUDA every timing waits for the GPU to finish; channels-last is a CPU
@@ -160,13 +161,22 @@ def main() -> None:
     # float32 eager stays: it is the baseline of every ratio
     variants = tuple(v for v in VARIANTS if v[1] is None or "bfloat16" in args.precisions)
     peaks = {None: peak_gflops(device, torch.float32, repeats), "bfloat16": float("nan")}
+    native = native_bfloat16(device)
     if "bfloat16" in args.precisions:
-        peaks["bfloat16"] = peak_gflops(device, torch.bfloat16, repeats)
+        # Without bf16 instructions torch emulates a bf16 matmul (~1 GFLOP/s on a CPU
+        # without AVX-512, where oneDNN's convolutions reach ~5 by computing in float32):
+        # no peak of the hardware, so bf16 shares are of the float32 peak there.
+        peaks["bfloat16"] = peak_gflops(device, torch.bfloat16, repeats) if native else peaks[None]
+    if np.isnan(peaks["bfloat16"]):
+        bf16_peak = "not timed"
+    elif native:
+        bf16_peak = f"{peaks['bfloat16']:.0f} GFLOP/s"
+    else:
+        bf16_peak = "emulated (its shares are of the fp32 peak)"
     print(
         f"torch {info['torch']} on {info['device']} ({info['name']}), {args.threads} threads, "
-        f"native bfloat16: {native_bfloat16(device)}, best of {repeats} after warm-up; "
-        f"peak (matmul): fp32 {peaks[None]:.0f} GFLOP/s, bf16 "
-        + ("not timed" if np.isnan(peaks["bfloat16"]) else f"{peaks['bfloat16']:.0f} GFLOP/s")
+        f"native bfloat16: {native}, best of {repeats} after warm-up; "
+        f"peak (matmul): fp32 {peaks[None]:.0f} GFLOP/s, bf16 {bf16_peak}"
     )
     rng = np.random.default_rng(0)
     for name in args.presets:
