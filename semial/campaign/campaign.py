@@ -421,8 +421,15 @@ class _Campaign:
             retrain_config(config, mission_seed(config.seed, m)),
             progress=self.progress,
             on_epoch=lambda record, total: self.callbacks.on_train_epoch(m, record, total),
+            progress_file=self.run.training_progress_path,
         )
-        train_time = time.perf_counter() - t_train
+        # a re-training cut off and resumed counts its earlier sessions' seconds too
+        train_time = time.perf_counter() - t_train + result.resumed_seconds
+        if result.resumed_steps:
+            self.say(
+                f"mission {m}: re-training went on from step {result.resumed_steps} "
+                f"({result.resumed_seconds:.0f} s of it done before)"
+            )
         save_checkpoint(
             self.run.path("checkpoints", m, ".pt"),
             self.model,
@@ -490,7 +497,7 @@ class _Campaign:
             "accuracy": round(scores["accuracy"], 5),
             "ece": round(scores["ece"], 5),
             "flight_time_s": round(log.flight_time_s, 2),
-            "wall_time_s": round(time.perf_counter() - t0, 2),
+            "wall_time_s": round(time.perf_counter() - t0 + result.resumed_seconds, 2),
             "train_time_s": round(train_time, 2),
             "images": log.num_images,
             "iou": [round(v, 5) if v == v else None for v in scores["iou"]],

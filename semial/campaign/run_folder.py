@@ -352,6 +352,12 @@ class RunFolder:
         return self.root / "checkpoints" / "warmup.pt"
 
     @property
+    def training_progress_path(self) -> Path:
+        """The re-training in progress's state (``semial.training.progress``): a run cut
+        off in a re-training goes on from it, not from the re-training's first step."""
+        return self.root / "checkpoints" / "training_progress.pt"
+
+    @property
     def prior_path(self) -> Path:
         """The planners' overview prior (``knowledge.prior = "overview"``), made before
         mission 0."""

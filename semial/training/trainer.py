@@ -28,8 +28,10 @@ pass then stops at the first trained block.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -48,6 +50,7 @@ from semial.model.device import (
 )
 from semial.model.erfnet import ERFNet, network_inputs, seeded
 from semial.training.dataset import SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, augment, collate
+from semial.training.progress import fingerprint, load_progress, save_progress
 
 __all__ = [
     "EarlyStopping",
@@ -202,6 +205,11 @@ class TrainResult:
     lrs: tuple[float, ...]
     """Learning rate of every optimizer step."""
     history: tuple[EpochRecord, ...]
+    resumed_steps: int = 0
+    """Steps an earlier, cut-off call had taken when this one went on from its progress
+    file (0: trained from the start)."""
+    resumed_seconds: float = 0.0
+    """Wall seconds of training those earlier calls spent, as their progress file says."""
 
     def to_dict(self) -> dict:
         """Plain data for checkpoint metadata and run tables (per-step lrs left out)."""
@@ -219,15 +227,15 @@ class EarlyStopping:
         self.best = -math.inf
         self.best_index = -1
         self.bad = 0
-        self._n = 0
+        self.updates = 0
 
     def update(self, value: float) -> bool:
         improved = value > self.best
         if improved:
-            self.best, self.best_index, self.bad = value, self._n, 0
+            self.best, self.best_index, self.bad = value, self.updates, 0
         else:
             self.bad += 1
-        self._n += 1
+        self.updates += 1
         return improved
 
     @property
@@ -274,6 +282,14 @@ class MixedBatchSampler:
     def next(self) -> np.ndarray:
         """(batch_size,) indices, human ones first."""
         return np.concatenate([self._take(0, self.counts[0]), self._take(1, self.counts[1])])
+
+    def state(self) -> list[torch.Tensor]:
+        """What is left of each pool's current pass (for a training's progress file)."""
+        return [torch.from_numpy(order.copy()) for order in self._order]
+
+    def restore(self, state: list[torch.Tensor]) -> None:
+        """Go on from ``state`` (see ``state``); the generator's state is restored apart."""
+        self._order = [t.cpu().numpy().astype(np.int64) for t in state]
 
 
 def weighted_cross_entropy(
@@ -407,11 +423,21 @@ def train(
     *,
     progress: bool = True,
     on_epoch: Callable[[EpochRecord, int], None] | None = None,
+    progress_file: Path | None = None,
+    save_every_s: float = 300.0,
 ) -> TrainResult:
     """Train ``model`` in place on ``train_set``; returns what happened.
 
     ``on_epoch(record, total_steps)`` is called after each epoch (its loss, validation
     mIoU and learning rate; ``total_steps`` the step budget) for loggers and progress.
+
+    ``progress_file``: where the loop keeps its state (``semial.training.progress``),
+    written at the end of an epoch once ``save_every_s`` wall seconds have passed since the
+    last write. A call that finds the file of the same training there (same config,
+    starting weights, images, device and thread count) goes on from it and returns what
+    the uninterrupted call would have, the same weights byte for byte; ``on_epoch`` then
+    sees only the epochs that are left. A file of another training is replaced. The file
+    is removed when training ends.
 
     Runs on the model's device (move the model there first, e.g. ``load_checkpoint(...,
     device=...)``). With a validation set, the weights of the epoch with the best
@@ -420,6 +446,7 @@ def train(
     config (seed), data and device give the same weights.
     A non-finite loss raises ``FloatingPointError`` at the end of its epoch.
     """
+    t_start = time.perf_counter()
     dev = model_device(model)
     size = None if config.image_size is None else (config.image_size, config.image_size)
     train_set = train_set.resized(size)
@@ -437,6 +464,7 @@ def train(
         val_set = val_set.resized(size)
         if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
             raise ValueError("the validation set has no labelled pixel; pass val_set=None")
+    key = fingerprint(model, train_set, val_set, config.to_dict()) if progress_file else ""
     fmt = memory_format(model, config.channels_last)
     val_batches = None
     if val_set is not None:
@@ -482,6 +510,21 @@ def train(
     best_state = None
     lrs: list[float] = []
     history: list[EpochRecord] = []
+    saved = load_progress(progress_file, key, dev) if progress_file else None
+    first_epoch, resumed_steps, resumed_seconds = 0, 0, 0.0
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        if scaler is not None:
+            scaler.load_state_dict(saved["scaler"])
+        rng.bit_generator.state = saved["rng"]
+        sampler.restore(saved["sampler"])
+        stopper.best, stopper.best_index, stopper.bad, stopper.updates = saved["stopper"]
+        drops, best_state, lrs = saved["drops"], saved["best_state"], list(saved["lrs"])
+        history = [EpochRecord(**record) for record in saved["history"]]
+        first_epoch, resumed_steps, resumed_seconds = len(history), len(lrs), saved["seconds"]
+    last_save = time.perf_counter()
 
     columns = (
         TextColumn("{task.description}"),
@@ -491,8 +534,12 @@ def train(
     )
     bar = Progress(*columns, disable=not progress, transient=True)
     with bar, seeded(config.seed, dev), reproducible(dev):
-        task = bar.add_task("training", total=total_steps)
-        for epoch in range(config.epochs):
+        if saved is not None:  # the dropout masks go on where they stopped
+            torch.set_rng_state(saved["torch_rng"].cpu())
+            if dev.type == "cuda":
+                torch.cuda.set_rng_state(saved["cuda_rng"].cpu(), dev)
+        task = bar.add_task("training", total=total_steps, completed=resumed_steps)
+        for epoch in range(first_epoch, config.epochs):
             model.train()
             for module in frozen:
                 module.eval()
@@ -537,6 +584,30 @@ def train(
                 for group in optimizer.param_groups:
                     group["lr"] *= config.plateau_factor
                 stopper.bad = 0
+            if progress_file and time.perf_counter() - last_save >= save_every_s:
+                save_progress(
+                    progress_file,
+                    {
+                        "fingerprint": key,
+                        "model": model.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "scheduler": scheduler.state_dict(),
+                        "scaler": None if scaler is None else scaler.state_dict(),
+                        "rng": rng.bit_generator.state,
+                        "sampler": sampler.state(),
+                        "torch_rng": torch.get_rng_state(),
+                        "cuda_rng": torch.cuda.get_rng_state(dev) if dev.type == "cuda" else None,
+                        "stopper": [stopper.best, stopper.best_index, stopper.bad, stopper.updates],
+                        "drops": drops,
+                        "best_state": best_state,
+                        "lrs": lrs,
+                        "history": [asdict(record) for record in history],
+                        "seconds": resumed_seconds + time.perf_counter() - t_start,
+                    },
+                )
+                last_save = time.perf_counter()
+    if progress_file:
+        progress_file.unlink(missing_ok=True)
     model.eval()
     for module in frozen:
         module.requires_grad_(True)
@@ -553,4 +624,6 @@ def train(
         weight_decay=weight_decay,
         lrs=tuple(lrs),
         history=tuple(history),
+        resumed_steps=resumed_steps,
+        resumed_seconds=resumed_seconds,
     )

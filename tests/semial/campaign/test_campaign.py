@@ -1,6 +1,7 @@
 """End-to-end campaign tests on the smoke preset (a tiny scene, model and budget)."""
 
 import csv
+import functools
 import json
 import os
 import random
@@ -295,6 +296,41 @@ def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     assert [e.step for e in read_events(out / "tensorboard").Scalars("metrics/miou")] == [0, 1]
     log = (out / "log.txt").read_text()
     assert log.count("session: start") == 2 and log.count("session: resume at mission 1") == 1
+
+
+class CutInTraining(CampaignCallback):
+    """Stands for the process dying in mission 1's re-training, after its second epoch."""
+
+    class Cut(Exception):
+        pass
+
+    def on_train_epoch(self, mission, record, total_steps):
+        if mission == 1 and record.epoch == 2:
+            raise self.Cut
+
+
+def test_a_run_cut_off_in_re_training_goes_on_from_its_progress(smoke_run, tmp_path, monkeypatch):
+    """The re-training's progress file (written after every epoch here) takes a resumed run
+    on from the cut-off epoch, not from the first step, to the uninterrupted run's
+    metrics.csv, byte for byte; the file is gone once the mission is done."""
+    import semial.campaign.campaign as campaign_module
+    from semial.training import train
+
+    out_ref, _ = smoke_run
+    out = tmp_path / "cut"
+    monkeypatch.setattr(campaign_module, "train", functools.partial(train, save_every_s=0))
+    with pytest.raises(CutInTraining.Cut):
+        run_campaign(smoke(threads=1), out, progress=False, callbacks=[CutInTraining()])
+    progress = out / "checkpoints" / "training_progress.pt"
+    assert progress.is_file() and len(read_rows(out)) == 1
+    resumed = Recorder()
+    run_campaign(None, out, resume=True, progress=False, callbacks=[resumed])
+    assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+    assert not progress.exists()
+    epochs = [c[2] for c in resumed.calls if c[0] == "epoch" and c[1] == 1]
+    assert epochs[0] == 2  # the re-training went on from the cut, not from epoch 0
+    log = (out / "log.txt").read_text()
+    assert "mission 1: re-training went on from step 20" in log
 
 
 @pytest.mark.parametrize(
