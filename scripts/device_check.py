@@ -18,7 +18,8 @@ them (for a dry run on the CPU):
     batch_limit, with all T in one pass, in bfloat16, and on the CPU;
   - peak GPU memory of the training step and of inference;
   - reproducibility on the device: two trainings and two predictions from one seed, bit
-    for bit or not, and the warnings ``torch.use_deterministic_algorithms`` raised;
+    for bit or not, a training cut off and resumed from its progress file against the
+    uninterrupted one, and the warnings ``torch.use_deterministic_algorithms`` raised;
   - CPU vs device agreement of one deterministic forward pass (same weights);
   - what bfloat16 does to mIoU: the network trained briefly on a synthetic task in
     float32 and in bfloat16, each scored in float32 and in bfloat16.
@@ -30,6 +31,7 @@ import argparse
 import json
 import statistics
 import sys
+import tempfile
 import time
 import warnings
 from dataclasses import replace
@@ -157,6 +159,43 @@ def inference_figures(args, device: torch.device, cpu: torch.device) -> dict:
     return out
 
 
+class _Cut(Exception):
+    """Stands for a process killed in the middle of a training."""
+
+
+def resumed_training_is_bitwise(network, data: LabelledSet, device: torch.device) -> bool:
+    """Whether a training cut off after its first epoch and resumed from its progress file
+    (``train(progress_file=...)``: weights, optimizer, the device's random generator) ends
+    with the uninterrupted training's weights, bit for bit, on ``device``."""
+    config = TrainConfig(epochs=2, steps_per_epoch=2, lr=1e-4, max_lr=1e-3, final_lr=1e-5)
+    whole = network.build(seed=0, device=device)
+    train(whole, data, None, config, progress=False)
+
+    def cut(record, total) -> None:
+        if record.epoch == 1:
+            raise _Cut
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "progress.pt"
+        try:
+            train(
+                network.build(seed=0, device=device),
+                data,
+                None,
+                config,
+                progress=False,
+                on_epoch=cut,
+                progress_file=path,
+                save_every_s=0,
+            )
+        except _Cut:
+            pass
+        resumed = network.build(seed=0, device=device)
+        result = train(resumed, data, None, config, progress=False, progress_file=path)
+    a, b = whole.state_dict(), resumed.state_dict()
+    return result.resumed_steps == 2 and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def reproducibility_figures(args, device: torch.device, cpu: torch.device) -> dict:
     """Same seed twice on the device; CPU vs device on the same weights (no dropout)."""
     preset = MODEL_PRESETS["paper"]
@@ -184,6 +223,7 @@ def reproducibility_figures(args, device: torch.device, cpu: torch.device) -> di
         a = predictor.build(model)(image, seed=5)
         b = predictor.build(model)(image, seed=5)
         out["mc_same_seed_bitwise"] = bool(np.array_equal(a.probs, b.probs))
+        out["train_resumed_bitwise"] = resumed_training_is_bitwise(network, data, device)
     messages = {str(w.message).split("\n")[0] for w in caught}
     out["determinism_warnings"] = sorted(m for m in messages if "determinis" in m)
 
@@ -259,7 +299,8 @@ def table(figures: dict) -> str:
         "reproducibility:",
         f"  same seed twice on {dev}: training bit for bit {r['train_same_seed_bitwise']} "
         f"(max diff {r['train_same_seed_max_abs_diff']:.3g}), MC bit for bit "
-        f"{r['mc_same_seed_bitwise']}",
+        f"{r['mc_same_seed_bitwise']}; a training cut off and resumed from its progress "
+        f"file ends bit for bit as the uninterrupted one: {r['train_resumed_bitwise']}",
         f"  determinism warnings: {r['determinism_warnings'] or 'none'}",
         f"  cpu vs {dev}, one deterministic pass: max |dp| "
         f"{r['cpu_vs_device_max_abs_prob_diff']:.2e}, labels agree "

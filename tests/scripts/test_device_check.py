@@ -34,6 +34,7 @@ def test_figures_of_a_cpu_dry_run(tmp_path):
     r = figures["reproducibility"]
     # on one device one seed gives one result, and the CPU agrees with itself exactly
     assert r["train_same_seed_bitwise"] and r["mc_same_seed_bitwise"]
+    assert r["train_resumed_bitwise"]  # a cut-off training resumed ends as the whole one
     assert r["cpu_vs_device_max_abs_prob_diff"] == 0.0
     assert r["cpu_vs_device_label_agreement"] == 1.0
     assert 0 <= figures["miou"]["miou_train_fp32_eval_fp32"] <= 1
