@@ -588,6 +588,7 @@ def _start(
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
         if strategy.warms_up:
+            _say(console, callbacks, "warming up (self): training on dense labels before mission 0")
             model = _self_warmup(config, world, model, run, progress)
             save_checkpoint(
                 run.warmup_path,
@@ -705,7 +706,14 @@ def _self_warmup(
     alt = config.mission.altitude_m
     poses = random_poses(world.area, n, (alt, alt), rng, random_yaw=False)
     data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
-    train(model, data, world.validation, retrain_config(config, config.seed), progress=progress)
+    train(
+        model,
+        data,
+        world.validation,
+        retrain_config(config, config.seed),
+        progress=progress,
+        progress_file=run.training_progress_path,  # a cut warm-up goes on where it stopped
+    )
     cost = data.label_cost()
     run.set_state("warmup_cost", {"images": cost.images, "pixels": cost.pixels})
     return model

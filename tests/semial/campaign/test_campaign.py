@@ -333,6 +333,41 @@ def test_a_run_cut_off_in_re_training_goes_on_from_its_progress(smoke_run, tmp_p
     assert "mission 1: re-training went on from step 20" in log
 
 
+def test_a_self_run_cut_off_in_its_warm_up_goes_on_from_its_progress(tmp_path, monkeypatch):
+    """The ``self`` strategy's warm-up training before mission 0 keeps its progress as a
+    re-training does: cut after its second epoch and resumed, the run ends as the
+    uninterrupted one."""
+    import semial.campaign.campaign as campaign_module
+    from semial.training import train
+
+    config = smoke(threads=1, missions=1, labelling={"strategy": "self"})
+    reference = tmp_path / "whole"
+    run_campaign(config, reference, progress=False, tensorboard=False)
+    seen = []
+
+    def cut_in_warm_up(*args, on_epoch=None, **kwargs):
+        if on_epoch is not None:  # a mission's re-training: as it is
+            return train(*args, on_epoch=on_epoch, save_every_s=0, **kwargs)
+
+        def cut(record, total):
+            seen.append(record.epoch)
+            if record.epoch == 2 and seen.count(2) == 1:  # once: the resume goes on
+                raise CutInTraining.Cut
+
+        return train(*args, on_epoch=cut, save_every_s=0, **kwargs)
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(campaign_module, "train", cut_in_warm_up)
+    with pytest.raises(CutInTraining.Cut):
+        run_campaign(config, out, progress=False, tensorboard=False)
+    assert (out / "checkpoints" / "training_progress.pt").is_file()
+    assert not (out / "checkpoints" / "warmup.pt").exists()
+    assert seen == [0, 1, 2]
+    run_campaign(None, out, resume=True, progress=False, tensorboard=False)
+    assert seen[3] == 2  # the warm-up went on from its third epoch, where it was cut
+    assert (out / "metrics.csv").read_bytes() == (reference / "metrics.csv").read_bytes()
+
+
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [
