@@ -55,3 +55,20 @@ def collect_frames(scene: Scene, resolution_m: float, visits, k: int, intrinsics
         pred = np.where(f.valid, f.labels, IGNORE_INDEX).astype(np.uint8)
         keys.append(store.add(0, kind, f.rgb, f.depth, f.labels, pred, f.pose))
     return store, vmap, keys
+
+
+def halves(n, seed, source=None, size=16):
+    """n training samples split at a random column: red left (class 0), green right
+    (class 1), with noise; ``source``: their label source (default human)."""
+    from semial.training.dataset import SOURCE_HUMAN, Sample
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        cut = int(rng.integers(4, size - 4))
+        labels = np.zeros((size, size), np.uint8)
+        labels[:, cut:] = 1
+        rgb = np.where(labels[..., None] == 0, [200, 40, 40], [40, 200, 40])
+        rgb = (rgb + rng.integers(-30, 30, (size, size, 3))).clip(0, 255).astype(np.uint8)
+        out.append(Sample.from_labels(rgb, labels, SOURCE_HUMAN if source is None else source))
+    return out

@@ -4,14 +4,14 @@ resumed from."""
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
 from semial.model.erfnet import ERFNetConfig
-from semial.training.dataset import SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, Sample
+from semial.training.dataset import SOURCE_PSEUDO, LabelledSet
 from semial.training.progress import fingerprint, load_progress
 from semial.training.trainer import TrainConfig, train
+from tests.fixtures import halves as _halves
 
 torch.set_num_threads(1)
 NET = ERFNetConfig(num_classes=2, width=0.5)
@@ -19,20 +19,6 @@ NET = ERFNetConfig(num_classes=2, width=0.5)
 
 class Killed(Exception):
     """Stands for the process dying in the middle of a training."""
-
-
-def _halves(n, seed, source=SOURCE_HUMAN, size=16):
-    """Images split at a random column: red left (class 0), green right (class 1)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        cut = int(rng.integers(4, size - 4))
-        labels = np.zeros((size, size), np.uint8)
-        labels[:, cut:] = 1
-        rgb = np.where(labels[..., None] == 0, [200, 40, 40], [40, 200, 40])
-        rgb = (rgb + rng.integers(-30, 30, (size, size, 3))).clip(0, 255).astype(np.uint8)
-        out.append(Sample.from_labels(rgb, labels, source))
-    return out
 
 
 DATA = LabelledSet(_halves(5, 0) + _halves(3, 1, SOURCE_PSEUDO))

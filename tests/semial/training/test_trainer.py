@@ -18,26 +18,13 @@ from semial.training.trainer import (
     train,
     weighted_cross_entropy,
 )
+from tests.fixtures import halves as _halves
 
 torch.set_num_threads(1)
 NET = ERFNetConfig(num_classes=2, width=0.5)
 FAST = TrainConfig(
     epochs=6, steps_per_epoch=2, lr=1e-3, max_lr=1e-2, final_lr=1e-4, patience=6, seed=0
 )
-
-
-def _halves(n, seed, source=SOURCE_HUMAN, size=16):
-    """Images split at a random column: red left (class 0), green right (class 1)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        cut = int(rng.integers(4, size - 4))
-        labels = np.zeros((size, size), np.uint8)
-        labels[:, cut:] = 1
-        rgb = np.where(labels[..., None] == 0, [200, 40, 40], [40, 200, 40])
-        rgb = (rgb + rng.integers(-30, 30, (size, size, 3))).clip(0, 255).astype(np.uint8)
-        out.append(Sample.from_labels(rgb, labels, source))
-    return out
 
 
 def test_weighted_cross_entropy_by_hand():
