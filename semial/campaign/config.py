@@ -203,8 +203,10 @@ class EvaluationConfig:
     layout: Literal["random", "tiled"] = "random"
     """``random``: ``num_images`` views at random poses (they overlap, and a few views can
     hold most of a rare class); ``tiled``: every footprint of a grid of non-overlapping
-    north-up footprints that tiles the test area, so the test set's class mix is the
-    area's (``num_images`` and ``random_yaw`` are then not used)."""
+    north-up footprints that tiles the test area, so every place is in one view and the
+    footprints' class mix on the ground is the area's (``num_images`` and ``random_yaw``
+    are then not used). The images' pixel mix still differs: seen at an angle, tall
+    objects hide the ground behind them."""
 
 
 @dataclass(frozen=True, config=STRICT)

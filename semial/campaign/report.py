@@ -452,6 +452,13 @@ def _mix_table(runs: list[RunRecord]) -> list[str]:
     else:
         return []
     lines = ["", f"## Flown and test area ({run.config.scene} / {run.config.evaluation.scene})"]
+    if "test_images" in mixes:
+        lines += [
+            "",
+            "Areas are shares of the label map seen from straight above; test images are"
+            " shares of the rendered views' pixels, where crowns, roofs and walls hide ground"
+            " seen at an angle (up to the half field of view at an image's edge).",
+        ]
     for title, keys in (
         ("classes", ("flown_area", "test_area", "test_images")),
         ("districts", ("flown_districts", "test_districts")),

@@ -63,7 +63,7 @@ def test_report_aggregates_seeds_per_mission(runs, tmp_path):
     assert table == [
         "| planner / strategy | mission | seeds | human images | human pixels | clicks | human"
         " seconds | mIoU | accuracy | ECE |",
-        # mean and (population) standard deviation over seeds 0 and 1; these runs predate
+        # mean and sample standard deviation (ddof = 1) over seeds 0 and 1; these runs predate
         # the clicks and seconds columns
         "| coverage / semi | 0 | 1 | 4.0 | 800 | - | - | 0.125 | 0.250 | 0.500 |",  # one seed
         "| frontier / semi | 0 | 2 | 6.0 | 2000 | - | - | 0.300 ± 0.141 | 0.600 ± 0.141 | 0.200 |",
@@ -191,6 +191,32 @@ def test_report_shows_per_class_iou_and_miou_without_clutter(tmp_path):
         "0.300 ± 0.141 | 0.100 (1 seed) | 0.560 ± 0.057 |"
     )
     assert any(line.startswith("Verdict rules as set on 2026-12-23") for line in lines)
+
+
+def test_report_shows_the_class_mix_of_the_areas_and_the_test_images(tmp_path):
+    config = with_overrides(campaign_preset("smoke"), {"seed": 0})
+    run = RunFolder.open(tmp_path / "s0", config, resume=False, force=False)
+    row = {c: 0 for c in METRICS_COLUMNS} | {"mission": 0, "planner": "frontier"}
+    run.commit_mission(row | {"strategy": "full", "miou": 0.5})
+    mixes = {
+        "flown_area": {"tree": 0.25, "car": 0.75},
+        "test_area": {"tree": 0.148, "car": 0.852},
+        "test_images": {"tree": 0.234, "car": 0.766},
+        "flown_districts": {"centre": 1.0},
+    }
+    run.set_state("mixes", mixes)
+    run.close()
+    lines = write_report([run.root], tmp_path / "report").read_text().splitlines()
+    head = lines.index(f"## Flown and test area ({config.scene} / {config.evaluation.scene})")
+    # the pixels of perspective views are not the ground's shares, and the report says so
+    assert lines[head + 2].startswith("Areas are shares of the label map seen from straight")
+    classes = lines.index("| classes | flown area | test area | test images |")
+    assert lines[classes + 2 : classes + 4] == [
+        "| tree | 25.0 % | 14.8 % | 23.4 % |",
+        "| car | 75.0 % | 85.2 % | 76.6 % |",
+    ]
+    # districts only where the generator recorded them: the test town has none here
+    assert "| districts | flown districts |" in lines and "| centre | 100.0 % |" in lines
 
 
 def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
