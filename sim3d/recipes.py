@@ -25,6 +25,7 @@ __all__ = [
     "check_scene",
     "load_recipe",
     "resolve_scene",
+    "town_config",
 ]
 
 SCENES_DIR = Path(os.environ.get("SEMIAL_SCENES", (Path(__file__).parent / "scenes").resolve()))
@@ -77,7 +78,9 @@ def load_recipe(spec: str | os.PathLike) -> dict:
     return recipe
 
 
-def _town_config(recipe: dict):
+def town_config(recipe: dict):
+    """The :class:`sim3d.town.TownConfig` of a loaded recipe; SceneError if its [town]
+    settings are invalid."""
     from sim3d.town import TownConfig
 
     try:
@@ -87,7 +90,7 @@ def _town_config(recipe: dict):
 
 
 def build_recipe(recipe: dict) -> Scene:
-    scene = _town_config(recipe).build()
+    scene = town_config(recipe).build()
     return Scene(
         scene.rgb,
         scene.dsm,
@@ -114,7 +117,7 @@ def check_scene(spec: str | os.PathLike) -> None:
         return
     if path.is_dir():
         raise SceneError(f"{path} is a folder but not a scene folder (no scene.toml)")
-    _town_config(load_recipe(spec))
+    town_config(load_recipe(spec))
 
 
 def resolve_scene(spec: str | os.PathLike, use_cache: bool = True) -> Scene:

@@ -11,8 +11,9 @@ the human images each ``full`` group needs to reach the final mIoU of ``coverage
 and its mIoU against coverage's at equal images (:func:`.findings.against_coverage`);
 the clicks and seconds each ``clicks`` group needs to reach the final mIoU of ``semi``
 (:func:`.findings.clicks_to_reach`); the three findings of the reference
-(:mod:`.findings`); per run, the steps each re-training took and the wall time; the class
-and district mix of the flown and the test area.
+(:mod:`.findings`); what the human images saw, by class and district (:mod:`.seen`); per
+run, the steps each re-training took and the wall time; the class and district mix of the
+flown and the test area.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import shutil
 from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,7 +39,12 @@ from semial.campaign.findings import (
     sample_std,
 )
 from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
+from semial.campaign.seen import district_raster, human_footprints, seen_shares
+from semial.campaign.strategies import STRATEGY_TYPES
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
+
+if TYPE_CHECKING:
+    from sim3d.scene import Scene
 
 __all__ = ["RunRecord", "is_report_file", "load_run", "write_report"]
 
@@ -259,14 +266,10 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sim3d.recipes import resolve_scene
-
     files = sorted((run.root / "paths").glob("mission_*.npz"))
     if not files:
         return None
-    scene = resolve_scene(run.config.scene)
-    e = run.config.evaluation
-    area = scene if e.scene is not None else scene.split(e.test_fraction)[0]
+    area = _flown_area(run.config)
     sx, sy = area.size_m
     fig, ax = plt.subplots(figsize=(6, 6 * sy / sx))
     ax.imshow(area.rgb, extent=(0, sx, 0, sy))
@@ -288,6 +291,83 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _flown_area(config: CampaignConfig) -> Scene:
+    """The area a campaign of ``config`` flies: its scene, or the scene without its held-out
+    test strip where the test set is no separate scene (as :class:`.world.World` has it)."""
+    from sim3d.recipes import resolve_scene
+
+    scene = resolve_scene(config.scene)
+    e = config.evaluation
+    return scene if e.scene is not None else scene.split(e.test_fraction)[0]
+
+
+def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
+    """Per group whose strategy labels waypoint images, after its first and its last
+    mission: the share of the flown area under a human image, the class mix of that ground
+    and the share of each district's area under it (:mod:`.seen`), mean ± spread over the
+    seeds; the flown area's own class mix as the first row."""
+    areas: dict[str, tuple] = {}  # scene spec -> (area, district raster or None)
+    rows: list[tuple[str, int, list[dict], Scene]] = []
+    for name, t in agg.items():
+        members = [r for r in runs if r.label == name and r.rows]
+        first = members[0].config
+        last = len(t["miou"])
+        stored = (r.root / "paths" / f"mission_{last - 1:02d}.npz" for r in members)
+        if not STRATEGY_TYPES[first.labelling.strategy].labels_waypoints or not all(
+            p.is_file() for p in stored
+        ):  # no human waypoint images, or runs written without their paths
+            continue
+        if first.scene not in areas:
+            area = _flown_area(first)
+            whole = first.evaluation.scene is not None  # the raster is the whole town's
+            areas[first.scene] = (area, district_raster(area) if whole else None)
+        area, districts = areas[first.scene]
+        for m in sorted({1, last}):
+            shares = [
+                seen_shares(area, human_footprints(r.root, r.config, m), districts) for r in members
+            ]
+            rows.append((name, m - 1, shares, area))
+    if not rows:
+        return []
+
+    def pct(values) -> str:
+        return mean_spread(100 * np.asarray(values, float), ".1f")
+
+    area = rows[0][3]
+    names = list(area.classes.names)
+    lines = [
+        "",
+        "## What the human images saw",
+        "",
+        "The ground under the footprints of the human-labelled waypoint images so far, each"
+        " place counted once, seen from straight above (from the waypoints the run folders"
+        " keep): its share of the flown area, its class mix, and the share of each"
+        " district's area it covers. Percent, mean ± spread over the seeds.",
+        "",
+        "| planner / strategy | mission | seeds | area seen | " + " | ".join(names) + " |",
+        "| --- | --- | --- | --- |" + " --- |" * len(names),
+    ]
+    mix = np.bincount(area.labels.ravel(), minlength=256)[: len(names)]
+    flown = " | ".join(f"{100 * c / max(int(mix.sum()), 1):.1f}" for c in mix)
+    lines.append(f"| flown area | - | - | 100.0 | {flown} |")
+    for name, m, shares, _ in rows:
+        cells = [pct([s["area"] for s in shares])]
+        cells += [pct([s["classes"][n] for s in shares]) for n in names]
+        lines.append(f"| {name} | {m} | {len(shares)} | " + " | ".join(cells) + " |")
+    with_districts = [row for row in rows if "districts" in row[2][0]]
+    if with_districts:
+        kinds = list(with_districts[0][2][0]["districts"])
+        lines += [
+            "",
+            "| planner / strategy | mission | seeds | " + " | ".join(kinds) + " |",
+            "| --- | --- | --- |" + " --- |" * len(kinds),
+        ]
+        for name, m, shares, _ in with_districts:
+            cells = [pct([s["districts"][k] for s in shares]) for k in kinds]
+            lines.append(f"| {name} | {m} | {len(shares)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _count(value: float) -> str:
@@ -332,7 +412,7 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
         if setting:  # a sweep over another key: the comparisons hold within one value
             lines += ["", f"## At {setting}"]
         lines += _comparisons(part)
-    lines += _run_table(runs) + _mix_table(runs)
+    lines += _seen_tables(agg, runs) + _run_table(runs) + _mix_table(runs)
     return "\n".join(lines) + "\n"
 
 
