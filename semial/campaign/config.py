@@ -518,8 +518,8 @@ PRESETS: dict[str, CampaignConfig] = {
 PRESET_DESCRIPTIONS = {
     "smoke": "seconds: a 120 m town, 96 px images, 2 short missions (tests, CI)",
     "quick": "minutes on a laptop CPU: the default town, 4 missions of 300 s",
-    "study": "the reference protocol at CPU scale on the procedural town (docs/results/study)",
-    "places": "the study's protocol on the world that varies by place (docs/results/world)",
+    "study": "the reference protocol at CPU scale on the procedural town (docs/results/study-town)",
+    "places": "the study's protocol on the world that varies by place (docs/results/study)",
     "paper": "the reference's numbers: 10 missions of 1800 s, 400 px, full width (a GPU)",
 }
 """One line per preset, for ``semial list presets``."""

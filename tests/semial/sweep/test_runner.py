@@ -148,7 +148,7 @@ def test_a_preset_with_precision_auto_resumes_its_trials(grid_sweep, monkeypatch
 
 
 def test_finished_trials_kept_as_their_small_files_count_as_finished(grid_sweep, tmp_path):
-    # A long study commits each finished trial's small files (docs/results/world/README.md):
+    # A long study commits each finished trial's small files (docs/results/study/README.md):
     # copied back into a sweep folder they are not run again, and the report reads them.
     import shutil
 

@@ -2,8 +2,8 @@
 # Copy the small files of every finished trial of the places sweep (state.json lists all
 # its missions) into trials/, to be committed: config.toml, state.json, metrics.csv,
 # timings.csv, history/ and paths/. The sweep takes them back as finished trials:
-#   mkdir -p runs/places && cp -rn docs/results/world/places/trials/. runs/places/
-# Usage: docs/results/world/places/keep_finished.sh [SWEEP_FOLDER]   (default runs/places)
+#   mkdir -p runs/places && cp -rn docs/results/study/trials/. runs/places/
+# Usage: docs/results/study/keep_finished.sh [SWEEP_FOLDER]   (default runs/places)
 set -euo pipefail
 src=${1:-runs/places}
 dst=$(dirname "$0")/trials
