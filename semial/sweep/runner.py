@@ -35,7 +35,7 @@ import os
 import shutil
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from rich.console import Console
@@ -314,7 +314,7 @@ def _open_folder(spec: SweepSpec, out: Path, force: bool) -> None:
 
         stored = load_toml(marker)
         if not force:
-            if stored != spec.data and not _extends(spec, stored):
+            if stored != spec.data and not _extends(spec, stored, out):
                 raise OutputError(
                     f"{out} holds a sweep of another spec ({marker}); choose another --out, "
                     "or pass --force to delete its trials and start over"
@@ -357,9 +357,50 @@ def _check_trial_configs(spec: SweepSpec, out: Path) -> None:
         )
 
 
-def _extends(spec: SweepSpec, stored: dict) -> bool:
+def _recorded_precisions(spec: SweepSpec, out: Path) -> dict[str, str]:
+    """Trial name -> the precision its run folder resolved and recorded, for the trials of
+    ``spec`` that have a run folder in ``out``."""
+    from semial.campaign.run_folder import MARKER as RUN_MARKER
+    from semial.campaign.run_folder import RunFolder
+
+    return {
+        t.name: RunFolder.stored_config(out / t.name).precision
+        for t in spec.trials
+        if (out / t.name / RUN_MARKER).is_file()
+    }
+
+
+def _check_precisions(spec: SweepSpec, out: Path) -> None:
+    """Refuse to start trials whose ``precision = "auto"`` resolves on this machine to
+    another precision than the sweep's trials with ``auto`` ran in: it is bfloat16 on a CPU
+    with AVX-512 BF16 or AMX and float32 elsewhere, so a sweep resumed on another machine
+    would put two arithmetics into one report. A spec that sets the precision per trial (a
+    grid over it) is not affected; a trial already begun resumes in its own precision."""
+    if not (out / MARKER).is_file():
+        return
+    recorded = _recorded_precisions(spec, out)
+    auto = [t for t in spec.trials if t.config.precision == "auto"]
+    ran = {recorded[t.name] for t in auto if t.name in recorded}
+    new = [t.name for t in auto if t.name not in recorded]
+    if not ran or not new:
+        return
+    from semial.model.device import resolve_device, resolve_precision
+
+    here = resolve_precision("auto", resolve_device(spec.device))
+    if ran != {here}:
+        before = ", ".join(sorted(ran))
+        raise OutputError(
+            f'the trials of {out} ran in {before}, but on this machine precision = "auto" '
+            f"resolves to {here} for the {len(new)} trial(s) left ({', '.join(new)}): one "
+            f"report would mix two arithmetics. Pin it in the spec, e.g. [set] precision = "
+            f'"{sorted(ran)[0]}", and rerun (the sweep continues), or choose another --out'
+        )
+
+
+def _extends(spec: SweepSpec, stored: dict, out: Path) -> bool:
     """Whether ``spec`` keeps every trial of the stored spec with the same config (it adds
-    variants or grid values): then its sweep folder continues, the finished trials count."""
+    variants or grid values, or pins ``precision = "auto"`` to the one precision every trial
+    that has run recorded): then its sweep folder continues, the finished trials count."""
     from semial.config_io import ConfigError
     from semial.sweep.spec import parse_spec
 
@@ -372,7 +413,15 @@ def _extends(spec: SweepSpec, stored: dict) -> bool:
         spec.cpus_per_trial,
         spec.gpus_per_trial,
     )
-    return same_resources and all(after.get(t.name) == t.config for t in before.trials)
+    ran = set(_recorded_precisions(before, out).values())
+
+    def keeps(name: str, config: CampaignConfig) -> bool:
+        new = after.get(name)
+        if new is not None and config.precision == "auto" and ran == {new.precision}:
+            new = replace(new, precision="auto")  # pins what the trials resolved "auto" to
+        return new == config
+
+    return same_resources and all(keeps(t.name, t.config) for t in before.trials)
 
 
 def _start_ray(address: str | None, console: Console):
@@ -499,6 +548,8 @@ def run_sweep(
     if out.is_dir():
         lock.acquire()
     try:
+        if address is None and not force:  # trials run here: "auto" resolves as it does here
+            _check_precisions(spec, out)
         _open_folder(spec, out, force)
         if force or not lock.held:  # a new folder (or one --force made anew): lock that one
             lock.release()

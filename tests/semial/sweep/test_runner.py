@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from semial.campaign import run_campaign
 from semial.cli import app
+from semial.config_io import write_toml_atomic
 from semial.sweep import parse_spec, run_sweep
 
 pytestmark = pytest.mark.slow
@@ -113,6 +114,56 @@ def test_a_spec_that_adds_grid_values_continues_the_sweep(grid_sweep, tmp_path):
     assert not result.failed and (out / "frontier-seed2" / "metrics.csv").is_file()
     assert {name: listing(out / name) for name in before} == before  # not run again
     assert load_toml(out / "sweep.toml") == wider
+
+
+def auto_precision_copy(grid_sweep, tmp_path):
+    """A copy of the grid sweep as if its spec had left the precision to "auto": its trials
+    recorded float32 (the smoke preset's), as on a CPU without bfloat16."""
+    import shutil
+
+    out = tmp_path / "grid"
+    shutil.copytree(grid_sweep[0], out)
+    auto = dict(GRID, set={"missions": 1, "precision": "auto"})
+    write_toml_atomic(out / "sweep.toml", auto)
+    assert 'precision = "float32"' in (out / "coverage-seed0" / "config.toml").read_text()
+    return out, auto
+
+
+def test_trials_left_are_refused_where_auto_resolves_to_another_precision(
+    grid_sweep, tmp_path, monkeypatch
+):
+    import shutil
+
+    import semial.model.device as device
+    from sim3d.files import OutputError
+
+    out, auto = auto_precision_copy(grid_sweep, tmp_path)
+    shutil.rmtree(out / "frontier-seed1")  # a trial not yet begun
+    before = listing(out)
+    monkeypatch.setattr(device, "native_bfloat16", lambda d: True)  # a CPU with AVX-512 BF16
+    with pytest.raises(OutputError) as err:
+        run_sweep(parse_spec(auto), out)
+    message = str(err.value)
+    assert "ran in float32" in message and "resolves to bfloat16" in message
+    assert "(frontier-seed1)" in message and '[set] precision = "float32"' in message
+    assert listing(out) == before  # nothing started, nothing changed
+
+
+def test_a_spec_that_pins_auto_to_the_trials_precision_continues_the_sweep(grid_sweep, tmp_path):
+    from semial.config_io import load_toml
+    from sim3d.files import OutputError
+
+    out, auto = auto_precision_copy(grid_sweep, tmp_path)
+    trials = {name: listing(out / name) for name in ("coverage-seed0", "frontier-seed1")}
+    # pinning another precision than the trials ran in is another spec
+    other = dict(GRID, set={"missions": 1, "precision": "bfloat16"})
+    with pytest.raises(OutputError, match="holds a sweep of another spec"):
+        run_sweep(parse_spec(other), out)
+    pinned = dict(GRID, set={"missions": 1, "precision": "float32"})
+    result = run_sweep(parse_spec(pinned), out)
+    assert not result.failed and all(s.finished for s in result.trials)
+    assert {name: listing(out / name) for name in trials} == trials  # none ran again
+    assert load_toml(out / "sweep.toml") == pinned
 
 
 def test_trials_run_by_an_older_preset_are_refused(grid_sweep, monkeypatch):
