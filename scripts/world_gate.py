@@ -30,8 +30,10 @@ the world's: if it gains much over the study network at 320 views, the study net
 what saturates.
 
 Resumable: one JSON line per training is appended to ``--out`` as it finishes, and a
-rerun skips the trainings already there; ``gate.md`` beside it is rewritten with the
-table and the verdict after every line. One torch thread.
+rerun skips the trainings already there, and refuses to add trainings in another
+precision than the file's (``auto`` resolves per machine; ``--set precision=float32``
+pins it); ``gate.md`` beside it is rewritten with the table and the verdict after every
+line. One torch thread.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/world_gate.py --preset study \\
         --out docs/results/world/study/gate.jsonl [--set KEY=VALUE ...] [--capacity]
@@ -232,6 +234,18 @@ def markdown(rows: list[dict], world: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def check_precision(rows: list[dict], precision: str, out: Path, more: bool) -> None:
+    """Refuse to add trainings in another precision than the rows already in ``out``:
+    ``auto`` resolves per machine (bfloat16 on a CPU with AVX-512 BF16), and one table
+    would mix two arithmetics."""
+    ran = sorted({r["precision"] for r in rows if "precision" in r})
+    if more and ran and ran != [precision]:
+        raise SystemExit(
+            f"the trainings in {out} ran in {', '.join(ran)}, these would run in {precision}; "
+            f"pass --set precision={ran[0]} to go on as they ran, or another --out"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="study", help="campaign preset of the world")
@@ -244,6 +258,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     done = {key_of(r) for r in read_rows(args.out)}
     todo = [t for t in trainings(args.capacity) if key_of(t) not in done]
+    check_precision(read_rows(args.out), config.precision, args.out, bool(todo))
     worlds: dict[str, tuple[CampaignConfig, World]] = {}
     for job in todo:
         cfg = config if job["model"] == "study" else capacity_config(config)

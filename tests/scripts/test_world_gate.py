@@ -52,6 +52,19 @@ def test_verdict_needs_both_terms():
     assert "The world **fails** the gate" in text
 
 
+def test_a_rerun_in_another_precision_is_refused(tmp_path, monkeypatch):
+    out = tmp_path / "gate.jsonl"
+    row = dict(variant="spread", images=40, train_seed=1, model="study", precision="float32")
+    out.write_text(json.dumps(row) + "\n")
+    argv = ["world_gate.py", "--preset", "smoke", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", [*argv, "--set", "precision=bfloat16"])
+    with pytest.raises(SystemExit, match="ran in float32, these would run in bfloat16"):
+        gate.main()
+    assert out.read_text() == json.dumps(row) + "\n"  # nothing added
+    gate.check_precision([row], "float32", out, more=True)  # the same precision goes on
+    gate.check_precision([row], "bfloat16", out, more=False)  # nothing left to run
+
+
 @pytest.mark.slow
 def test_a_tiny_gate_runs_every_training_once_and_resumes(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(gate, "SPREAD_SIZES", (4, 8))
