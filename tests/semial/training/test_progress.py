@@ -23,11 +23,13 @@ class Killed(Exception):
 
 DATA = LabelledSet(_halves(5, 0) + _halves(3, 1, SOURCE_PSEUDO))
 VAL = LabelledSet(_halves(3, 2))
-# patience 2 and a tiny rate: the plateau schedule drops its rate twice within 14 epochs,
-# so a cut after epoch 5 falls between the drops and the resumed call must keep them.
+# patience 2 and a tiny rate: the plateau schedule drops its rate twice within 20 epochs,
+# so a cut after epoch 5 falls between the drops and the resumed call must keep them. When
+# the second drop comes depends on the CPU's float kernels (epoch 15 with AVX-512, before
+# 14 without): 20 epochs leave room for both; the first 14 do not depend on the total.
 PLATEAU = TrainConfig(
     schedule="plateau",
-    epochs=14,
+    epochs=20,
     steps_per_epoch=2,
     lr=1e-4,
     max_lr=2e-3,
@@ -113,7 +115,8 @@ def test_a_training_cut_off_goes_on_to_the_uninterrupted_weights(tmp_path, confi
 def test_the_plateau_case_cuts_between_its_two_drops():
     result = train(NET.build(seed=0), DATA, VAL, PLATEAU, progress=False)
     cut = 5 * PLATEAU.steps_per_epoch
-    assert min(result.lrs[:cut]) > PLATEAU.max_lr / 100 * 2  # one drop before the cut
+    assert max(result.lrs[:cut]) == pytest.approx(PLATEAU.max_lr)
+    assert result.lrs[cut - 1] == pytest.approx(PLATEAU.max_lr / 10)  # one drop before the cut
     assert min(result.lrs[cut:]) == pytest.approx(PLATEAU.max_lr / 100)  # the other after
     assert max(result.lrs[cut:]) == pytest.approx(PLATEAU.max_lr / 10)
 
