@@ -256,9 +256,10 @@ def main() -> None:
     torch.set_num_threads(1)
     config = gate_config(args.preset, parse_sets(args.set))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    done = {key_of(r) for r in read_rows(args.out)}
+    rows = read_rows(args.out)
+    done = {key_of(r) for r in rows}
     todo = [t for t in trainings(args.capacity) if key_of(t) not in done]
-    check_precision(read_rows(args.out), config.precision, args.out, bool(todo))
+    check_precision(rows, config.precision, args.out, bool(todo))
     worlds: dict[str, tuple[CampaignConfig, World]] = {}
     for job in todo:
         cfg = config if job["model"] == "study" else capacity_config(config)

@@ -349,8 +349,7 @@ def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
         "| planner / strategy | mission | seeds | area seen | " + " | ".join(names) + " |",
         "| --- | --- | --- | --- |" + " --- |" * len(names),
     ]
-    mix = np.bincount(area.labels.ravel(), minlength=256)[: len(names)]
-    flown = " | ".join(f"{100 * c / max(int(mix.sum()), 1):.1f}" for c in mix)
+    flown = " | ".join(f"{100 * share:.1f}" for share in area.class_fractions().values())
     lines.append(f"| flown area | - | - | 100.0 | {flown} |")
     for name, m, shares, _ in rows:
         cells = [pct([s["area"] for s in shares])]
