@@ -246,6 +246,75 @@ def check_precision(rows: list[dict], precision: str, out: Path, more: bool) -> 
         )
 
 
+def run_training(
+    job: dict, config: CampaignConfig, world: World, preset: str, sets: list[str]
+) -> dict:
+    """Re-train the pre-trained model of ``config`` on the views of ``job`` (one of
+    ``trainings``), score it on the test town and return the gate's row for it."""
+    m = config.mission
+    draw = spread_poses if job["variant"] == "spread" else clustered_poses
+    poses = draw(world, config, max(SPREAD_SIZES) if draw is spread_poses else job["images"])
+    data = render_labelled_set(world.area, poses[: job["images"]], world.intrinsics)
+    base = config.pretrain.checkpoint(
+        config.model, m.image_size, m.fov_deg, progress=False, precision=config.precision
+    )
+    model = load_checkpoint(base, num_classes=world.scene.classes.num_classes).model
+    train_config = retrain_config(config, job["train_seed"])
+    start = time.perf_counter()
+    result = train(model, data, world.validation, train_config)
+    trained = time.perf_counter()
+    scores = evaluate_model(config, world, model)
+    return dict(
+        job,
+        scene=config.scene,
+        test_scene=config.evaluation.scene,
+        preset=preset,
+        sets=sets,
+        image_size=m.image_size,
+        precision=config.precision,
+        steps=result.steps,
+        # passes over the training images, and steps between two validations
+        passes=round(result.steps * train_config.batch_size / len(data), 1),
+        validate_every=train_config.plan(len(data))[1],
+        stopped_early=result.stopped_early,
+        best_val_miou=round(result.best_val_miou, 4),
+        miou=round(scores["miou"], 4),
+        accuracy=round(scores["accuracy"], 4),
+        iou=[None if v != v else round(v, 4) for v in scores["iou"]],
+        class_names=list(world.scene.classes.names),
+        test_images=len(world.test_rgb),
+        validation_images=len(world.validation),
+        train_s=round(trained - start, 1),
+        test_s=round(time.perf_counter() - trained, 1),
+        commit=git_state()[0],
+        dirty=git_state()[1],
+        cpu=platform.processor() or platform.machine(),
+    )
+
+
+def run_trainings(
+    jobs: list[dict], config: CampaignConfig, out: Path, preset: str, sets: list[str]
+) -> list[dict]:
+    """Run the ``jobs`` not yet in ``out`` (one JSON line each, appended as it finishes);
+    returns every row of ``out``. Refuses to mix precisions (``check_precision``)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = read_rows(out)
+    done = {key_of(r) for r in rows}
+    todo = [t for t in jobs if key_of(t) not in done]
+    check_precision(rows, config.precision, out, bool(todo))
+    worlds: dict[str, tuple[CampaignConfig, World]] = {}
+    for job in todo:
+        if job["model"] not in worlds:
+            cfg = config if job["model"] == "study" else capacity_config(config)
+            worlds[job["model"]] = (cfg, World(cfg))
+        row = run_training(job, *worlds[job["model"]], preset, sets)
+        print(json.dumps(row), flush=True)
+        with out.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        (out.parent / "gate.md").write_text(markdown(read_rows(out), config.scene))
+    return read_rows(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="study", help="campaign preset of the world")
@@ -255,57 +324,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = gate_config(args.preset, parse_sets(args.set))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = read_rows(args.out)
-    done = {key_of(r) for r in rows}
-    todo = [t for t in trainings(args.capacity) if key_of(t) not in done]
-    check_precision(rows, config.precision, args.out, bool(todo))
-    worlds: dict[str, tuple[CampaignConfig, World]] = {}
-    for job in todo:
-        cfg = config if job["model"] == "study" else capacity_config(config)
-        if job["model"] not in worlds:
-            worlds[job["model"]] = (cfg, World(cfg))
-        cfg, world = worlds[job["model"]]
-        m = cfg.mission
-        draw = spread_poses if job["variant"] == "spread" else clustered_poses
-        poses = draw(world, cfg, max(SPREAD_SIZES) if draw is spread_poses else job["images"])
-        data = render_labelled_set(world.area, poses[: job["images"]], world.intrinsics)
-        base = cfg.pretrain.checkpoint(
-            cfg.model, m.image_size, m.fov_deg, progress=False, precision=cfg.precision
-        )
-        model = load_checkpoint(base, num_classes=world.scene.classes.num_classes).model
-        start = time.perf_counter()
-        result = train(model, data, world.validation, retrain_config(cfg, job["train_seed"]))
-        trained = time.perf_counter()
-        scores = evaluate_model(cfg, world, model)
-        row = dict(
-            job,
-            scene=cfg.scene,
-            test_scene=cfg.evaluation.scene,
-            preset=args.preset,
-            sets=args.set,
-            image_size=m.image_size,
-            precision=cfg.precision,
-            steps=result.steps,
-            stopped_early=result.stopped_early,
-            best_val_miou=round(result.best_val_miou, 4),
-            miou=round(scores["miou"], 4),
-            accuracy=round(scores["accuracy"], 4),
-            iou=[None if v != v else round(v, 4) for v in scores["iou"]],
-            class_names=list(world.scene.classes.names),
-            test_images=len(world.test_rgb),
-            validation_images=len(world.validation),
-            train_s=round(trained - start, 1),
-            test_s=round(time.perf_counter() - trained, 1),
-            commit=git_state()[0],
-            dirty=git_state()[1],
-            cpu=platform.processor() or platform.machine(),
-        )
-        print(json.dumps(row), flush=True)
-        with args.out.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-        (args.out.parent / "gate.md").write_text(markdown(read_rows(args.out), config.scene))
-    rows = read_rows(args.out)
+    rows = run_trainings(trainings(args.capacity), config, args.out, args.preset, args.set)
     if rows:
         (args.out.parent / "gate.md").write_text(markdown(rows, config.scene))
         print(markdown(rows, config.scene))

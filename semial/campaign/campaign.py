@@ -140,7 +140,8 @@ def _planner(config: CampaignConfig, mission: int, world: World, ctx: PlanningCo
 
 def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
     """The model preset's training with the campaign's ``retraining`` section: at most
-    ``steps`` steps, validated every ``validate_every`` steps, stopped after ``patience``
+    ``steps`` steps (or ``budget_passes`` passes), validated every ``validate_every`` steps
+    (or ``validate_every_passes`` passes, whichever is more), stopped after ``patience``
     validations without improvement (``plateau``: after the last of its learning-rate
     drops); the same for every strategy, in the run's precision."""
     r = config.retraining
@@ -148,6 +149,8 @@ def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
         MODEL_PRESETS[config.model].training,
         epochs=r.budget // r.validate_every,
         steps_per_epoch=r.validate_every,
+        passes_per_epoch=r.validate_every_passes,
+        budget_passes=r.budget_passes,
         patience=r.patience,
         schedule=r.schedule,
         class_weighting=r.class_weighting,

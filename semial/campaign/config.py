@@ -228,7 +228,16 @@ class RetrainingConfig:
     stopped at the third plateau, so re-training runs to convergence and ``steps`` only
     caps it."""
     validate_every: Annotated[int, Field(ge=1)] = 25
-    """Optimizer steps between two validations (the early-stopping check)."""
+    """Optimizer steps between two validations (the early-stopping check); with
+    ``validate_every_passes`` the least steps between two."""
+    validate_every_passes: Annotated[float, Field(ge=0.0)] = 0.0
+    """Validate at least every this many passes over the training images
+    (``TrainConfig.passes_per_epoch``), so that ``patience`` is a number of passes
+    whatever the training set's size; 0: every ``validate_every`` steps, whatever the
+    size (a large set then gets fewer passes before each rate drop)."""
+    budget_passes: Annotated[float, Field(ge=0.0)] = 0.0
+    """The step cap grows with the data: at least this many passes over the training
+    images (``TrainConfig.budget_passes``); 0: ``steps`` whatever the size."""
     patience: Annotated[int, Field(ge=1)] = 6
     """Stop after this many validations without a better validation mIoU (the best weights
     are kept): re-training runs to convergence, not to a step count."""
@@ -255,8 +264,9 @@ class RetrainingConfig:
 
     @property
     def budget(self) -> int:
-        """The steps a re-training may take: ``steps`` rounded down to whole validation
-        intervals (at least one)."""
+        """The steps a re-training may take before ``budget_passes`` and
+        ``validate_every_passes`` scale it with the data: ``steps`` rounded down to whole
+        validation intervals (at least one)."""
         return max(1, self.steps // self.validate_every) * self.validate_every
 
 

@@ -79,7 +79,19 @@ class TrainConfig:
     """Human samples per batch; the other batch_size - human_per_batch are pseudo samples.
     When one of the two pools is empty, whole batches come from the other."""
     steps_per_epoch: int | None = None
-    """Optimizer steps per epoch; None: ceil(training images / batch_size)."""
+    """Optimizer steps per epoch; None: ceil(training images / batch_size). With
+    ``passes_per_epoch`` it is the least steps of an epoch."""
+    passes_per_epoch: float = 0.0
+    """An epoch (one validation, one unit of ``patience``) is at least this many passes
+    over the training images: ``max(steps_per_epoch, ceil(passes_per_epoch * N /
+    batch_size))`` steps for N training images, so that the patience before a rate drop is
+    the same number of passes whatever the data's size (above the floor). The step budget
+    ``epochs x steps_per_epoch`` stays as it is (fewer, longer epochs). 0: epochs of
+    ``steps_per_epoch`` steps, whatever N."""
+    budget_passes: float = 0.0
+    """The step budget is at least this many passes over the training images
+    (``ceil(budget_passes * N / batch_size)`` steps where that is more than ``epochs x
+    steps_per_epoch``). 0: that budget whatever N."""
     schedule: Literal["one_cycle", "plateau"] = "one_cycle"
     """``one_cycle``: from lr up to max_lr over the first pct_start of the planned steps,
     then down to final_lr at the last one; early stopping ends it wherever it has got to.
@@ -155,6 +167,11 @@ class TrainConfig:
             )
         if self.steps_per_epoch is not None and self.steps_per_epoch < 1:
             raise ValueError(f"steps_per_epoch must be None or >= 1, got {self.steps_per_epoch}")
+        if not (self.passes_per_epoch >= 0 and self.budget_passes >= 0):
+            raise ValueError(
+                f"passes_per_epoch and budget_passes must be >= 0, got "
+                f"{self.passes_per_epoch}, {self.budget_passes}"
+            )
         if not 0 < self.lr <= self.max_lr or not 0 < self.final_lr:
             raise ValueError(
                 f"need 0 < lr <= max_lr and final_lr > 0, got lr={self.lr}, "
@@ -175,6 +192,15 @@ class TrainConfig:
     def to_dict(self) -> dict:
         """Plain data (None values dropped, as TOML has no null)."""
         return {k: v for k, v in asdict(self).items() if v is not None}
+
+    def plan(self, n_images: int) -> tuple[int, int]:
+        """(epochs, steps per epoch) of a training on ``n_images`` images; their product is
+        the step budget (see ``passes_per_epoch`` and ``budget_passes``)."""
+        per_pass = n_images / self.batch_size
+        floor = self.steps_per_epoch or math.ceil(per_pass)
+        steps = max(floor, math.ceil(self.passes_per_epoch * per_pass - 1e-9))
+        budget = max(self.epochs * floor, math.ceil(self.budget_passes * per_pass - 1e-9))
+        return math.ceil(budget / steps), steps
 
 
 @dataclass(frozen=True)
@@ -472,8 +498,8 @@ def train(
     frozen = _freeze(model, config.frozen_blocks)
     trained = [p for p in model.parameters() if p.requires_grad]
 
-    steps_per_epoch = config.steps_per_epoch or math.ceil(n_images / config.batch_size)
-    total_steps = config.epochs * steps_per_epoch
+    epochs, steps_per_epoch = config.plan(n_images)
+    total_steps = epochs * steps_per_epoch
     weight_decay = (
         config.weight_decay
         if config.weight_decay is not None
@@ -490,7 +516,7 @@ def train(
             div_factor=config.max_lr / config.lr,
             final_div_factor=config.lr / config.final_lr,
         )
-        warmup_epochs = math.ceil(config.pct_start * config.epochs)
+        warmup_epochs = math.ceil(config.pct_start * epochs)
     else:
         optimizer = torch.optim.AdamW(trained, lr=config.max_lr, weight_decay=weight_decay)
         start = config.lr / config.max_lr
@@ -539,7 +565,7 @@ def train(
             if dev.type == "cuda":
                 torch.cuda.set_rng_state(saved["cuda_rng"].cpu(), dev)
         task = bar.add_task("training", total=total_steps, completed=resumed_steps)
-        for epoch in range(first_epoch, config.epochs):
+        for epoch in range(first_epoch, epochs):
             model.train()
             for module in frozen:
                 module.eval()
@@ -620,7 +646,7 @@ def train(
         epochs_run=len(history),
         steps=len(lrs),
         total_steps=total_steps,
-        stopped_early=len(history) < config.epochs,
+        stopped_early=len(history) < epochs,
         weight_decay=weight_decay,
         lrs=tuple(lrs),
         history=tuple(history),

@@ -1,6 +1,7 @@
 """Tests of semial.training.trainer: loss, batch mixing, schedule, early stopping, seeding."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -408,3 +409,38 @@ def test_prepared_validation_batches_score_as_the_set():
     batches = evaluation_batches(data, torch.device("cpu"), batch_size=2)
     assert [len(labels) for _, labels in batches] == [2, 2, 1]
     np.testing.assert_array_equal(evaluate(model, batches), evaluate(model, data, batch_size=2))
+
+
+def test_a_schedule_in_passes_gives_a_larger_set_proportionally_more_steps_per_validation():
+    # validate every max(20 steps, 2 passes), budget max(2000 steps, 150 passes), batch 8:
+    # the patience before a rate drop (5 epochs) is 10 passes above 80 images
+    cfg = TrainConfig(epochs=100, steps_per_epoch=20, passes_per_epoch=2.0, budget_passes=150)
+    assert cfg.plan(40) == (100, 20)  # 2 passes are 10 steps, under the floor
+    assert cfg.plan(80) == (100, 20)
+    assert cfg.plan(160) == (75, 40)  # 3000 steps: 150 passes
+    assert cfg.plan(320) == (75, 80)  # 6000 steps: 150 passes
+    for n in (160, 320):
+        epochs, steps = cfg.plan(n)
+        assert 5 * steps * 8 / n == pytest.approx(10.0)  # patience 5 = 10 passes
+        assert epochs * steps * 8 / n >= 150
+    # off (the default): the same epochs whatever the size
+    old = TrainConfig(epochs=100, steps_per_epoch=20)
+    assert old.plan(40) == old.plan(320) == (100, 20)
+    with pytest.raises(ValueError, match="passes_per_epoch"):
+        TrainConfig(passes_per_epoch=-1.0)
+
+
+def test_training_runs_the_planned_epochs_of_a_schedule_in_passes():
+    # 12 images, batch 4, an epoch of at least 2 passes = 6 steps; budget 4 passes = 12
+    # steps = 2 epochs although epochs=1
+    cfg = replace(
+        FAST,
+        epochs=1,
+        batch_size=4,
+        human_per_batch=4,
+        steps_per_epoch=1,
+        passes_per_epoch=2.0,
+        budget_passes=4.0,
+    )
+    result = train(NET.build(seed=0), LabelledSet(_halves(12, 0)), None, cfg, progress=False)
+    assert result.steps == result.total_steps == 12 and result.epochs_run == 2
