@@ -35,7 +35,13 @@ from semial.campaign.labels import (
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
 from semial.campaign.run_folder import RunFolder, read_arrays
-from semial.campaign.seeds import CLICK_STREAM, WARMUP_STREAM, mission_seed, seed_stream
+from semial.campaign.seeds import (
+    CLICK_STREAM,
+    HOLDOUT_STREAM,
+    WARMUP_STREAM,
+    mission_seed,
+    seed_stream,
+)
 from semial.campaign.strategies import Strategy, strategy_for
 from semial.campaign.tracking import (
     Callbacks,
@@ -46,11 +52,12 @@ from semial.campaign.tracking import (
     TensorBoardLog,
     time_left_s,
 )
+from semial.campaign.validation import ValidationCost, hold_out, split_warmup, validation_cost
 from semial.campaign.world import TEST_SEED, World
 from semial.config_io import ConfigError
 from semial.mapping import VoxelMap, load_map, save_map
 from semial.mapping.threads import torch_threads
-from semial.metrics import score
+from semial.metrics import IGNORE_INDEX, score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
 from semial.planning import PlanningContext, UnknownPrior
@@ -310,10 +317,37 @@ class _Campaign:
     console: Console
     on_waypoint: Callable[[int, MissionLog, VoxelMap], None] | None
     callbacks: Callbacks
+    held_out: list[str]
+    """``validation = "held_out"``: the keys of the waypoint images held out so far."""
+    warm_validation: LabelledSet | None
+    """``held_out`` with ``self``: its held-out warm-up images (None otherwise)."""
+    val_cost: ValidationCost | None = None
+    """The labels of the last re-training's validation set."""
 
     @property
     def config(self) -> CampaignConfig:
         return self.run.config
+
+    def validation_set(self) -> LabelledSet | None:
+        """What the re-training validates on (``CampaignConfig.validation``): the dense
+        views, ``self``'s held-out warm-up images, or the held-out waypoint images with
+        the labels the strategy gave them (None while none has a labelled pixel)."""
+        if self.config.validation == "dense":
+            return self.world.validation
+        if self.strategy.warms_up:
+            return self.warm_validation
+        samples = []
+        for key in self.held_out:
+            frame = self.store.load(key)
+            view = (
+                self.vmap.render(frame.pose, self.world.intrinsics)
+                if self.strategy.needs_map_view
+                else None
+            )
+            labels = self.strategy.human_of(key, self.human, view, self.vmap)
+            if labels is not None and (labels != IGNORE_INDEX).any():
+                samples.append(Sample.from_labels(frame.rgb, labels))
+        return LabelledSet(samples) if samples else None
 
     def say(self, text: str) -> None:
         _say(self.console, self.callbacks, text)
@@ -380,6 +414,8 @@ class _Campaign:
         new = label_by_human(self.store, log.frame_keys, self.strategy, k, rng)
         self.human.update(new)
         self.run.save_labels(m, new)
+        if self.config.validation == "held_out" and not self.strategy.warms_up:
+            self.held_out += held_out_keys(self.store, self.config, m)
         clicks = int(self.rows[-1].get("human_clicks", 0)) if self.rows else 0
         with self.console.status(f"mission {m}: questions to the annotator"):
             answers = self.strategy.answer_segments(
@@ -402,8 +438,16 @@ class _Campaign:
         seconds."""
         config, world, vmap = self.config, self.world, self.vmap
         train_data, train_keys = training_set(
-            self.store, self.human, vmap, self.strategy, world.intrinsics, rng
+            self.store,
+            self.human,
+            vmap,
+            self.strategy,
+            world.intrinsics,
+            rng,
+            exclude=set(self.held_out),
         )
+        validation = self.validation_set()
+        self.val_cost = validation_cost(validation, paid=config.validation == "held_out")
         mission_keys = set(log.frame_keys)
         add_training_counts(
             vmap, self.store, [key for key in train_keys if key in mission_keys], world.intrinsics
@@ -420,7 +464,7 @@ class _Campaign:
         result = train(
             self.model,
             LabelledSet([*train_data, *self.replay]) if self.replay else train_data,
-            world.validation,
+            validation,
             retrain_config(config, mission_seed(config.seed, m)),
             progress=self.progress,
             on_epoch=lambda record, total: self.callbacks.on_train_epoch(m, record, total),
@@ -505,6 +549,9 @@ class _Campaign:
             "images": log.num_images,
             "iou": [round(v, 5) if v == v else None for v in scores["iou"]],
             "human_clicks": clicks,
+            # the labels that chose the weights (dense: not in human_*; held_out: in them)
+            "validation_images": self.val_cost.images if self.val_cost else 0,
+            "validation_pixels": self.val_cost.pixels if self.val_cost else 0,
             "human_seconds": round(
                 human_seconds(config.labelling, human_images, human_pixels, clicks), 1
             ),
@@ -564,6 +611,11 @@ def _start(
     store = FrameStore(run.root / "frames")
     done = run.completed
     human: dict[str, np.ndarray] = {}
+    held_out = (
+        [key for m in range(done) for key in held_out_keys(store, config, m)]
+        if config.validation == "held_out"
+        else []
+    )
     saved_prior = None
     if done:
         # Everything a resume reads back, read before anything is written: a damaged file
@@ -588,6 +640,10 @@ def _start(
         run.set_state("mixes", world.mixes())
     pretrained = pretrained_checkpoint(config, device, progress)
     strategy = strategy_for(config.labelling)
+    warm_validation = None
+    if strategy.warms_up and config.validation == "held_out":
+        held_out = []  # self holds out warm-up images, not waypoint images
+        warm_validation = warmup_sets(config, world)[1]
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
         if strategy.warms_up:
@@ -624,7 +680,35 @@ def _start(
         console=console,
         on_waypoint=on_waypoint,
         callbacks=callbacks,
+        held_out=held_out,
+        warm_validation=warm_validation,
     )
+
+
+WARMUP_HOLDOUT = (WARMUP_STREAM, HOLDOUT_STREAM)
+"""The stream of ``self``'s held-out warm-up images."""
+
+
+def held_out_keys(store: FrameStore, config: CampaignConfig, m: int) -> list[str]:
+    """The keys of mission ``m``'s waypoint images held out of training
+    (``validation = "held_out"``): ``validation_share`` of them, drawn from the mission's
+    hold-out stream, so a resume holds out what the first session did."""
+    rng = seed_stream(config.seed, m, HOLDOUT_STREAM)
+    return hold_out(store.keys(mission=m, kind="waypoint"), config.validation_share, rng)
+
+
+def warmup_sets(config: CampaignConfig, world: World) -> tuple[LabelledSet, LabelledSet | None]:
+    """``self``'s dense warm-up images as (training, validation): all of them and None with
+    ``dense`` validation (the dense views validate), a held-out share with ``held_out``;
+    the same images and split whenever asked (a resume rebuilds them)."""
+    rng = seed_stream(config.seed, WARMUP_STREAM)
+    n = config.labelling.self_warmup_images
+    alt = config.mission.altitude_m
+    poses = random_poses(world.area, n, (alt, alt), rng, random_yaw=False)
+    data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
+    if config.validation == "dense":
+        return data, None
+    return split_warmup(data, config.validation_share, seed_stream(config.seed, *WARMUP_HOLDOUT))
 
 
 def pretrained_checkpoint(
@@ -704,19 +788,15 @@ def _self_warmup(
     """``self`` strategy: adapt the pre-trained model on a few dense human-labelled images
     of the flown area before the first mission (the reference's small in-domain set),
     validated and stopped like every re-training."""
-    rng = seed_stream(config.seed, WARMUP_STREAM)
-    n = config.labelling.self_warmup_images
-    alt = config.mission.altitude_m
-    poses = random_poses(world.area, n, (alt, alt), rng, random_yaw=False)
-    data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
+    data, held = warmup_sets(config, world)
     train(
         model,
         data,
-        world.validation,
+        world.validation if held is None else held,
         retrain_config(config, config.seed),
         progress=progress,
         progress_file=run.training_progress_path,  # a cut warm-up goes on where it stopped
     )
-    cost = data.label_cost()
+    cost = LabelledSet([*data, *(held or [])]).label_cost()  # the human labelled them all
     run.set_state("warmup_cost", {"images": cost.images, "pixels": cost.pixels})
     return model

@@ -321,6 +321,16 @@ class CampaignConfig:
     """Where the validation views lie: ``random`` poses, or ``stratified``: one view at a
     random position in each cell of a near-square grid over the flown area, so that the
     set spreads over the whole area (every district of a town) instead of clumping."""
+    validation: Literal["dense", "held_out"] = "dense"
+    """Which labels early stopping and the choice of the kept weights read
+    (:mod:`semial.campaign.validation`): ``dense``, the reference's ``validation_images``
+    dense views (labels the campaign never paid for; a report adds them to its human
+    labels), or ``held_out``: ``validation_share`` of each mission's human-labelled
+    waypoint images, with the labels the strategy gave them, never trained on (``self``:
+    that share of its warm-up images)."""
+    validation_share: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.2
+    """``held_out``: the share of each mission's waypoint images held out (at least one of
+    two or more, never all)."""
     threads: Annotated[int, Field(ge=0, le=1024)] = 0
     """Torch threads of the run (float sums, hence results, depend on it); 0: the cores
     this process may use, resolved when the run folder is created and saved there."""

@@ -98,14 +98,18 @@ def training_set(
     strategy: Strategy | LabellingConfig,
     intrinsics: Intrinsics,
     rng: np.random.Generator,
+    exclude: set[str] = frozenset(),
 ) -> tuple[LabelledSet, list[str]]:
     """Samples of every stored image that gets labels under the strategy (see the module
-    docstring), with their keys in the same order. ``clicks`` takes its human labels from
-    the map's fixed human classes, not from ``human``."""
+    docstring), with their keys in the same order; the images ``exclude`` names (held out
+    for validation) are never in it. ``clicks`` takes its human labels from the map's fixed
+    human classes, not from ``human``."""
     strategy = _strategy(strategy)
     config = strategy.config
     samples, keys = [], []
     for key in store.keys():
+        if key in exclude:
+            continue
         frame = store.load(key)
         view = vmap.render(frame.pose, intrinsics) if strategy.needs_map_view else None
         lab_h = strategy.human_of(key, human, view, vmap)

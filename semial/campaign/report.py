@@ -143,6 +143,8 @@ _AGGREGATED = (
     "human_pixels",
     "human_clicks",
     "human_seconds",
+    "validation_images",
+    "validation_pixels",
     "miou",
     "accuracy",
     "ece",
@@ -183,6 +185,7 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
         table["mission"] = np.arange(n, dtype=float) + 1
         table["lengths"] = {r.root.name: len(r.rows) for r in members}
         table["group"], table["setting"] = members[0].group, members[0].setting
+        table["validation"] = members[0].config.validation
         out[name] = table
     return out
 
@@ -405,6 +408,7 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
     if cut:
         lines += ["", "Groups whose runs completed different numbers of missions are shown "
                   "to the last mission all of them reached:", *cut]  # fmt: skip
+    lines += _labels_table(agg)
     lines += _class_table(agg, _class_names(runs))
     for setting in sorted({t["setting"] for t in agg.values()}):
         part = {t["group"]: t for t in agg.values() if t["setting"] == setting}
@@ -413,6 +417,40 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
         lines += _comparisons(part)
     lines += _seen_tables(agg, runs) + _run_table(runs) + _mix_table(runs)
     return "\n".join(lines) + "\n"
+
+
+def _labels_table(agg: dict) -> list[str]:
+    """Every label each group used by its last mission: the human's training labels, the
+    validation labels that chose the weights (``dense``: views the campaign did not pay
+    for, added here; ``held_out``: part of the human's labels, shown apart), and all."""
+    lines = [
+        "",
+        "## Every label used (last mission)",
+        "",
+        "Validation `dense`: the reference's dense views, not labelled by the campaign's human;",
+        "`held_out`: images held out of the human-labelled ones, never trained on. Means over",
+        "the seeds; `-`: a run written before validation labels were recorded.",
+        "",
+        "| planner / strategy | validation | training: images | training: pixels | "
+        "validation: images | validation: pixels | all: images | all: pixels |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, t in agg.items():
+        m = len(t["miou"]) - 1
+        images, pixels = t["human_images"][m], t["human_pixels"][m]
+        v_images, v_pixels = t["validation_images"][m], t["validation_pixels"][m]
+        if t["validation"] == "held_out":  # already among the human's labels
+            train_images, train_pixels = images - v_images, pixels - v_pixels
+            all_images, all_pixels = images, pixels
+        else:
+            train_images, train_pixels = images, pixels
+            all_images, all_pixels = images + v_images, pixels + v_pixels
+        lines.append(
+            f"| {name} | {t['validation']} | {_count(train_images)} | {_count(train_pixels)} | "
+            f"{_count(v_images)} | {_count(v_pixels)} | {_count(all_images)} | "
+            f"{_count(all_pixels)} |"
+        )
+    return lines
 
 
 def _comparisons(agg: dict) -> list[str]:

@@ -7,6 +7,8 @@ stream                              seed
 ==================================  ==========================================
 mission m (flight, labels, pseudo)  ``[seed, m]``
 mission m's clicks                  ``[seed, m, CLICK_STREAM]``
+mission m's held-out images         ``[seed, m, HOLDOUT_STREAM]``
+``self``'s held-out warm-up images  ``[seed, WARMUP_STREAM, HOLDOUT_STREAM]``
 ``self``'s warm-up images           ``[seed, WARMUP_STREAM]``
 validation views                    ``[seed, VALIDATION_STREAM]``
 a sequence's memory, deployment i   ``[seed, MEMORY_STREAM, i]``
@@ -20,6 +22,7 @@ import numpy as np
 
 __all__ = [
     "CLICK_STREAM",
+    "HOLDOUT_STREAM",
     "MEMORY_STREAM",
     "VALIDATION_STREAM",
     "WARMUP_STREAM",
@@ -33,6 +36,9 @@ CLICK_STREAM = 30_000
 """The clicks draw from their own generator, so the other draws of a mission are those of
 ``semi``."""
 MEMORY_STREAM = 40_000
+HOLDOUT_STREAM = 50_000
+"""Held-out validation images (``validation = "held_out"``) draw from their own generator,
+so a campaign with dense validation draws what it drew before the setting existed."""
 
 
 def seed_stream(seed: int, *stream: int) -> np.random.Generator:

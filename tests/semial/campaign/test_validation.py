@@ -1,0 +1,124 @@
+"""Tests of semial.campaign.validation and of the held-out validation setting in a
+campaign: what is held out, that it is never trained on, and that every report counts it."""
+
+import numpy as np
+import pytest
+
+import semial.campaign.campaign as campaign_module
+from semial.campaign import campaign_preset, run_campaign, with_overrides
+from semial.campaign.campaign import held_out_keys
+from semial.campaign.frames import FrameStore
+from semial.campaign.report import _labels_table
+from semial.campaign.validation import hold_out, split_warmup, validation_cost
+from semial.metrics import IGNORE_INDEX
+from semial.training import LabelledSet, Sample
+
+
+def test_hold_out_takes_the_share_at_least_one_never_all():
+    keys = [f"mission_00/{i:04d}" for i in range(10)]
+    rng = np.random.default_rng(0)
+    held = hold_out(keys, 0.2, rng)
+    assert len(held) == 2 and set(held) <= set(keys)
+    assert held == sorted(held, key=keys.index)  # in the order of the keys
+    assert hold_out(keys, 0.2, np.random.default_rng(0)) == held  # same seed, same keys
+    assert len(hold_out(keys[:3], 0.2, rng)) == 1  # at least one of two or more
+    assert len(hold_out(keys[:2], 0.9, rng)) == 1  # never all
+    assert hold_out(keys[:1], 0.5, rng) == [] and hold_out([], 0.5, rng) == []
+
+
+def _sample(value: int, labelled: int) -> Sample:
+    labels = np.full((4, 4), IGNORE_INDEX, np.uint8)
+    labels.flat[:labelled] = 1
+    return Sample.from_labels(np.full((4, 4, 3), value, np.uint8), labels)
+
+
+def test_split_warmup_and_the_cost_of_a_validation_set():
+    data = LabelledSet([_sample(i, 3 + i) for i in range(8)])
+    train, held = split_warmup(data, 0.25, np.random.default_rng(1))
+    assert len(train) == 6 and len(held) == 2
+    values = sorted(int(s.rgb[0, 0, 0]) for s in [*train, *held])
+    assert values == list(range(8))  # a split: every image once
+    cost = validation_cost(held, paid=True)
+    assert cost.images == 2 and cost.paid
+    assert cost.pixels == sum(3 + int(s.rgb[0, 0, 0]) for s in held)
+    assert validation_cost(None, paid=False).to_dict() == {"images": 0, "pixels": 0, "paid": False}
+
+
+def test_the_labels_table_adds_dense_validation_and_splits_held_out():
+    def group(validation, images, pixels, v_images, v_pixels):
+        return {
+            "miou": np.array([0.5]),
+            "human_images": np.array([images]),
+            "human_pixels": np.array([pixels]),
+            "validation_images": np.array([v_images]),
+            "validation_pixels": np.array([v_pixels]),
+            "validation": validation,
+        }
+
+    agg = {
+        "frontier / full": group("dense", 100, 4_000_000, 49, 1_960_000),
+        "frontier / semi": group("held_out", 100, 25_000, 20, 5_000),
+        "old / run": group("dense", 10, 1000, np.nan, np.nan),
+    }
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in _labels_table(agg)[9:]}
+    # dense: the human's labels train, the dense views are added to them
+    assert rows["frontier / full"][:7] == ["dense", "100", "4000000", "49", "1960000", "149",
+                                           "5960000 |"]  # fmt: skip
+    # held_out: part of the human's labels, shown apart; the total is the human's
+    assert rows["frontier / semi"][:7] == ["held_out", "80", "20000", "20", "5000", "100",
+                                           "25000 |"]  # fmt: skip
+    assert rows["old / run"][3:5] == ["-", "-"]
+
+
+@pytest.fixture(scope="module")
+def held_out_run(tmp_path_factory):
+    """A one-mission smoke campaign with semi labels and held-out validation; every
+    re-training's training and validation set captured."""
+    seen = []
+    real_train = campaign_module.train
+
+    def capture(model, train_set, val_set, *args, **kwargs):
+        seen.append((train_set, val_set))
+        return real_train(model, train_set, val_set, *args, **kwargs)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(campaign_module, "train", capture)
+    config = with_overrides(
+        campaign_preset("smoke"),
+        {
+            "labelling": {"strategy": "semi"},
+            "missions": 1,
+            "validation": "held_out",
+            "validation_share": 0.4,
+        },
+    )
+    out = tmp_path_factory.mktemp("held") / "run"
+    try:
+        result = run_campaign(config, out, progress=False, tensorboard=False)
+    finally:
+        mp.undo()
+    return out, config, result, seen
+
+
+def test_held_out_images_validate_and_are_never_trained_on(held_out_run):
+    out, config, result, seen = held_out_run
+    store = FrameStore(out / "frames")
+    held = held_out_keys(store, config, 0)
+    waypoints = store.keys(mission=0, kind="waypoint")
+    assert len(held) == min(len(waypoints) - 1, max(1, round(0.4 * len(waypoints))))
+    ((train_set, val_set),) = seen
+    held_rgb = [store.load(key).rgb for key in held]
+    # the validation set is the held-out images, with the human's sparse labels
+    assert len(val_set) == len(held)
+    for sample, rgb in zip(val_set, held_rgb, strict=True):
+        assert np.array_equal(sample.rgb, rgb)
+        assert 0 < (sample.labels != IGNORE_INDEX).sum() < sample.labels.size
+    # and none of them is in the training set, as a human or a pseudo-labelled image
+    for sample in train_set:
+        assert not any(np.array_equal(sample.rgb, rgb) for rgb in held_rgb)
+    row = result.rows[0]
+    assert row["validation_images"] == len(held)
+    assert row["validation_pixels"] == sum(int((s.labels != IGNORE_INDEX).sum()) for s in val_set)
+    # the human labelled them: they are in the campaign's human figures
+    assert row["human_images"] == len(waypoints)
+    assert row["human_pixels"] >= row["validation_pixels"] > 0
