@@ -30,6 +30,7 @@ from semial.campaign.labels import (
     add_training_counts,
     human_seconds,
     label_by_human,
+    pseudo_confusion,
     training_set,
 )
 from semial.campaign.mission import MissionLog, Perception, fly_mission
@@ -323,6 +324,8 @@ class _Campaign:
     """``held_out`` with ``self``: its held-out warm-up images (None otherwise)."""
     val_cost: ValidationCost | None = None
     """The labels of the last re-training's validation set."""
+    pseudo_conf: np.ndarray | None = None
+    """(K, K) the last training set's pseudo labels against the truth (a measurement)."""
 
     @property
     def config(self) -> CampaignConfig:
@@ -448,6 +451,8 @@ class _Campaign:
         )
         validation = self.validation_set()
         self.val_cost = validation_cost(validation, paid=config.validation == "held_out")
+        k = world.scene.classes.num_classes
+        self.pseudo_conf = pseudo_confusion(train_data, train_keys, self.store, k)
         mission_keys = set(log.frame_keys)
         add_training_counts(
             vmap, self.store, [key for key in train_keys if key in mission_keys], world.intrinsics
@@ -552,6 +557,9 @@ class _Campaign:
             # the labels that chose the weights (dense: not in human_*; held_out: in them)
             "validation_images": self.val_cost.images if self.val_cost else 0,
             "validation_pixels": self.val_cost.pixels if self.val_cost else 0,
+            # the pseudo labels against the simulator's truth (measured, never trained on)
+            "pseudo_accuracy": _accuracy(self.pseudo_conf),
+            "pseudo_confusion": None if self.pseudo_conf is None else self.pseudo_conf.tolist(),
             "human_seconds": round(
                 human_seconds(config.labelling, human_images, human_pixels, clicks), 1
             ),
@@ -570,6 +578,13 @@ class _Campaign:
             examples = example_images(config, self.world, self.model)
         self.callbacks.on_mission_end(row, result, examples)
         return row
+
+
+def _accuracy(conf: np.ndarray | None) -> float | None:
+    """Share of a confusion matrix's pixels on its diagonal, rounded; None without pixels."""
+    if conf is None or conf.sum() == 0:
+        return None
+    return round(float(np.trace(conf) / conf.sum()), 5)
 
 
 def _say(console: Console, callbacks: Callbacks, text: str) -> None:

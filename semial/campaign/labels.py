@@ -32,11 +32,17 @@ from semial.campaign.frames import FrameStore
 from semial.campaign.strategies import Strategy, strategy_for
 from semial.label_selection import LabelSelection, pseudo_labels, scaled_alpha
 from semial.mapping import VoxelMap
-from semial.metrics import IGNORE_INDEX
-from semial.training import LabelledSet, Sample, merge_labels
+from semial.metrics import IGNORE_INDEX, confusion_matrix
+from semial.training import SOURCE_PSEUDO, LabelledSet, Sample, merge_labels
 from sim3d.camera import Intrinsics
 
-__all__ = ["add_training_counts", "human_seconds", "label_by_human", "training_set"]
+__all__ = [
+    "add_training_counts",
+    "human_seconds",
+    "label_by_human",
+    "pseudo_confusion",
+    "training_set",
+]
 
 
 def _strategy(strategy: Strategy | LabellingConfig) -> Strategy:
@@ -131,3 +137,18 @@ def training_set(
             samples.append(Sample(frame.rgb, labels, source))
             keys.append(key)
     return LabelledSet(samples), keys
+
+
+def pseudo_confusion(
+    train_data: LabelledSet, keys: list[str], store: FrameStore, num_classes: int
+) -> np.ndarray:
+    """(K, K) int64 confusion of the pseudo labels in ``train_data`` (samples of the stored
+    frames ``keys``, in order) against the frames' ground truth: rows the true class, columns
+    the pseudo label. A measurement only (the simulator's truth never reaches training)."""
+    conf = np.zeros((num_classes, num_classes), np.int64)
+    for sample, key in zip(train_data, keys, strict=True):
+        mine = sample.source == SOURCE_PSEUDO
+        if mine.any():
+            truth = np.where(mine, store.load(key).labels, IGNORE_INDEX)
+            conf += confusion_matrix(truth, np.where(mine, sample.labels, 0), num_classes)
+    return conf

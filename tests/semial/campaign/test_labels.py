@@ -7,7 +7,12 @@ import pytest
 
 from semial.campaign.config import LabellingConfig
 from semial.campaign.frames import FrameStore
-from semial.campaign.labels import add_training_counts, label_by_human, training_set
+from semial.campaign.labels import (
+    add_training_counts,
+    label_by_human,
+    pseudo_confusion,
+    training_set,
+)
 from semial.label_selection import region_impurity, scaled_alpha
 from semial.mapping import VoxelMapConfig, backproject
 from semial.metrics import IGNORE_INDEX
@@ -190,3 +195,20 @@ def test_overlapping_images_count_their_common_voxels_twice(halves):
     assert np.all(vmap.train_count_of(np.array(both)) == 2.0)
     assert np.all(vmap.train_count_of(np.array(one)) == 1.0)
     assert vmap.train_counts().sum() == 2 * len(both) + len(one)
+
+
+def test_pseudo_labels_from_a_map_of_the_truth_are_all_right_and_wrong_ones_are_counted(collected):
+    # the map holds the ground truth as its prediction: every pseudo label is the truth
+    store, vmap, keys = collected
+    config = LabellingConfig(strategy="self")
+    data, train_keys = training_set(store, {}, vmap, config, INTRINSICS, np.random.default_rng(0))
+    conf = pseudo_confusion(data, train_keys, store, K)
+    pseudo = sum(s.count(SOURCE_PSEUDO) for s in data)
+    assert conf.sum() == pseudo > 0 and np.trace(conf) == conf.sum()
+    # shift one image's pseudo labels to the next class: each is off the diagonal now
+    first = data[0]
+    mine = first.source == SOURCE_PSEUDO
+    assert mine.any()
+    first.labels[mine] = (first.labels[mine] + 1) % K
+    conf2 = pseudo_confusion(data, train_keys, store, K)
+    assert conf2.sum() == conf.sum() and np.trace(conf2) == conf.sum() - int(mine.sum())
