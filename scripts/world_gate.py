@@ -15,7 +15,10 @@ N densely labelled nadir views of the flown town at the mission altitude:
 Each at two training seeds, scored on the preset's test town. The gate's own evaluation,
 the same for every world it judges so that only the world differs: the test set tiles the
 test town with non-overlapping footprints, and the validation set is 49 views, one per
-cell of a 7 x 7 grid over the flown town.
+cell of a 7 x 7 grid over the flown town. With ``--set validation=held_out`` (the
+campaign setting, :mod:`semial.campaign.validation`) a ``validation_share`` of the N views
+validates instead and is never trained on: N counts every labelled view, as a campaign's
+human images do.
 
 The world passes when, in means over the training seeds,
 
@@ -56,8 +59,11 @@ from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
 from semial.campaign.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.protocol import nearest_corner
+from semial.campaign.seeds import HOLDOUT_STREAM
+from semial.campaign.validation import split_held_out
 from semial.campaign.world import World, nadir_views
 from semial.cli.common import parse_sets
+from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
 from semial.model.device import resolve_precision
 from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower
@@ -260,8 +266,12 @@ def run_training(
     )
     model = load_checkpoint(base, num_classes=world.scene.classes.num_classes).model
     train_config = retrain_config(config, job["train_seed"])
+    validation = world.validation
+    if config.validation == "held_out":  # a share of the N views validates, never trains
+        rng = np.random.default_rng([POSE_SEED, HOLDOUT_STREAM, job["images"]])
+        data, validation = split_held_out(data, config.validation_share, rng)
     start = time.perf_counter()
-    result = train(model, data, world.validation, train_config)
+    result = train(model, data, validation, train_config)
     trained = time.perf_counter()
     scores = evaluate_model(config, world, model)
     return dict(
@@ -283,7 +293,9 @@ def run_training(
         iou=[None if v != v else round(v, 4) for v in scores["iou"]],
         class_names=list(world.scene.classes.names),
         test_images=len(world.test_rgb),
-        validation_images=len(world.validation),
+        validation=config.validation,
+        validation_images=len(validation),
+        validation_pixels=int(sum((s.labels != IGNORE_INDEX).sum() for s in validation)),
         train_s=round(trained - start, 1),
         test_s=round(time.perf_counter() - trained, 1),
         commit=git_state()[0],

@@ -53,7 +53,7 @@ from semial.campaign.tracking import (
     TensorBoardLog,
     time_left_s,
 )
-from semial.campaign.validation import ValidationCost, hold_out, split_warmup, validation_cost
+from semial.campaign.validation import ValidationCost, hold_out, split_held_out, validation_cost
 from semial.campaign.world import TEST_SEED, World
 from semial.config_io import ConfigError
 from semial.mapping import VoxelMap, load_map, save_map
@@ -723,7 +723,7 @@ def warmup_sets(config: CampaignConfig, world: World) -> tuple[LabelledSet, Labe
     data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
     if config.validation == "dense":
         return data, None
-    return split_warmup(data, config.validation_share, seed_stream(config.seed, *WARMUP_HOLDOUT))
+    return split_held_out(data, config.validation_share, seed_stream(config.seed, *WARMUP_HOLDOUT))
 
 
 def pretrained_checkpoint(

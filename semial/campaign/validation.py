@@ -23,7 +23,7 @@ import numpy as np
 from semial.metrics import IGNORE_INDEX
 from semial.training import LabelledSet
 
-__all__ = ["ValidationCost", "hold_out", "split_warmup", "validation_cost"]
+__all__ = ["ValidationCost", "hold_out", "split_held_out", "validation_cost"]
 
 
 def hold_out(keys: list[str], share: float, rng: np.random.Generator) -> list[str]:
@@ -38,11 +38,11 @@ def hold_out(keys: list[str], share: float, rng: np.random.Generator) -> list[st
     return [key for i, key in enumerate(keys) if i in chosen]
 
 
-def split_warmup(
+def split_held_out(
     data: LabelledSet, share: float, rng: np.random.Generator
 ) -> tuple[LabelledSet, LabelledSet]:
-    """``self``'s warm-up images as (training, held-out validation), as :func:`hold_out`
-    splits a mission's images."""
+    """A labelled set as (training, held-out validation), as :func:`hold_out` splits a
+    mission's images (``self``'s warm-up images, the world gate's views)."""
     names = [str(i) for i in range(len(data))]
     held = {int(i) for i in hold_out(names, share, rng)}
     train = LabelledSet([data[i] for i in range(len(data)) if i not in held])

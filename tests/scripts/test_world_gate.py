@@ -113,3 +113,29 @@ def test_clustered_views_are_coverages_first_lane_and_spread_views_are_nested():
     assert np.linalg.norm(clustered[0] - start) < 40.0
     a = gate.spread_poses(world, config, 8)
     assert np.array_equal(a[:4], gate.spread_poses(world, config, 8)[:4])
+
+
+def test_held_out_validation_takes_a_share_of_the_views_and_never_trains_on_it(monkeypatch):
+    from semial.campaign.world import World
+
+    seen = []
+    real_train = gate.train
+
+    def capture(model, data, validation, config):
+        seen.append((data, validation))
+        return real_train(model, data, validation, config, progress=False)
+
+    monkeypatch.setattr(gate, "train", capture)
+    sets = {"validation": "held_out", "validation_share": 0.25, "retraining": {"steps": 10}}
+    sets["evaluation"] = {"test_fraction": 0.45}
+    config = gate.gate_config("smoke", sets)
+    world = World(config)
+    job = dict(variant="spread", images=8, train_seed=1, model="study")
+    row = gate.run_training(job, config, world, "smoke", [])
+    ((data, validation),) = seen
+    assert len(data) == 6 and len(validation) == 2  # a quarter of the 8 views
+    held = [s.rgb for s in validation]
+    assert not any(np.array_equal(s.rgb, rgb) for s in data for rgb in held)
+    assert row["validation"] == "held_out" and row["validation_images"] == 2
+    assert row["validation_pixels"] == sum(int((s.labels != 255).sum()) for s in validation)
+    assert row["passes"] == round(row["steps"] * 8 / 6, 1)  # passes over the 6 it trained on

@@ -9,7 +9,7 @@ from semial.campaign import campaign_preset, run_campaign, with_overrides
 from semial.campaign.campaign import held_out_keys
 from semial.campaign.frames import FrameStore
 from semial.campaign.report import _labels_table
-from semial.campaign.validation import hold_out, split_warmup, validation_cost
+from semial.campaign.validation import hold_out, split_held_out, validation_cost
 from semial.metrics import IGNORE_INDEX
 from semial.training import LabelledSet, Sample
 
@@ -32,9 +32,9 @@ def _sample(value: int, labelled: int) -> Sample:
     return Sample.from_labels(np.full((4, 4, 3), value, np.uint8), labels)
 
 
-def test_split_warmup_and_the_cost_of_a_validation_set():
+def test_split_held_out_and_the_cost_of_a_validation_set():
     data = LabelledSet([_sample(i, 3 + i) for i in range(8)])
-    train, held = split_warmup(data, 0.25, np.random.default_rng(1))
+    train, held = split_held_out(data, 0.25, np.random.default_rng(1))
     assert len(train) == 6 and len(held) == 2
     values = sorted(int(s.rgb[0, 0, 0]) for s in [*train, *held])
     assert values == list(range(8))  # a split: every image once
