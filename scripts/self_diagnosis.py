@@ -17,7 +17,17 @@ its re-training on them under stated variants.
    - ``campaign``: from the warm-up model, pseudo labels only (what ``self`` does);
    - ``no_class_weights``: as ``campaign`` without the inverse-sqrt class weights;
    - ``with_warmup``: from the warm-up model, pseudo labels plus the dense warm-up images;
-   - ``pretrained_with_warmup``: as ``with_warmup`` from the pre-trained model.
+   - ``pretrained_with_warmup``: as ``with_warmup`` from the pre-trained model;
+
+   and on training sets drawn again from the last mission's saved map (the map after the
+   last re-fusion, which the next re-training would draw from), from the warm-up model:
+
+   - ``sparse_rebuilt``: the campaign's rule (alpha of the lowest-uncertainty beta);
+   - ``dense_pseudo``: every observed pixel gets the map's label, as the reference's
+     self-supervised baseline renders "pixel-wise" pseudo labels
+     (``labelling.pseudo_beta = 1``, ``labelling.pseudo_alpha = 160000``).
+
+   A rerun keeps the variants already in ``diagnosis.json`` and trains the others.
 
 Writes ``--out``/diagnosis.json and diagnosis.md. One torch thread.
 
@@ -44,8 +54,9 @@ from semial.campaign.campaign import (
     warmup_sets,
 )
 from semial.campaign.frames import FrameStore
+from semial.campaign.labels import training_set
 from semial.campaign.run_folder import read_arrays
-from semial.campaign.seeds import mission_seed
+from semial.campaign.seeds import mission_seed, seed_stream
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
 from semial.mapping import load_map
@@ -54,7 +65,17 @@ from semial.model import load_checkpoint
 from semial.training import LabelledSet, Sample, train
 from semial.training.dataset import SOURCE_PSEUDO
 
-VARIANTS = ("campaign", "no_class_weights", "with_warmup", "pretrained_with_warmup")
+VARIANTS = (
+    "campaign",
+    "no_class_weights",
+    "with_warmup",
+    "pretrained_with_warmup",
+    "sparse_rebuilt",
+    "dense_pseudo",
+)
+DENSE_PSEUDO = {"labelling": {"pseudo_beta": 1.0, "pseudo_alpha": 160_000}}
+"""Every observed pixel a pseudo label: beta takes all of them, alpha (scaled to the image
+area, 0.625 % of 400 x 400 per 1000) more than an image has."""
 
 
 def campaign_config(missions: int, sets: list[str], preset: str = "places"):
@@ -148,12 +169,20 @@ def kept_first(run: Path, missions: int) -> list[dict]:
 
 def variant(name: str, config, world: World, run: Path, last: int) -> dict:
     """Re-train one variant on the last mission's saved training set; its scores."""
-    saved = read_arrays(run / "training" / f"mission_{last:02d}.npz")
-    samples = [
-        Sample(rgb, lab, src)
-        for rgb, lab, src in zip(saved["rgb"], saved["labels"], saved["source"], strict=True)
-    ]
     k = world.scene.classes.num_classes
+    if name in ("sparse_rebuilt", "dense_pseudo"):
+        drawn = with_overrides(config, DENSE_PSEUDO) if name == "dense_pseudo" else config
+        vmap = load_map(run / "maps" / f"mission_{last:02d}.npz")
+        store = FrameStore(run / "frames")
+        rng = seed_stream(config.seed, last)
+        data, _ = training_set(store, {}, vmap, drawn.labelling, world.intrinsics, rng)
+        samples = list(data)
+    else:
+        saved = read_arrays(run / "training" / f"mission_{last:02d}.npz")
+        samples = [
+            Sample(rgb, lab, src)
+            for rgb, lab, src in zip(saved["rgb"], saved["labels"], saved["source"], strict=True)
+        ]
     warm, _ = warmup_sets(config, world)
     if name in ("with_warmup", "pretrained_with_warmup"):
         samples += list(warm)  # dense human labels
@@ -288,9 +317,15 @@ def main() -> None:
         variants=[],
     )
     args.out.mkdir(parents=True, exist_ok=True)
+    earlier = args.out / "diagnosis.json"
+    if earlier.is_file():  # a rerun keeps what it measured before
+        report["variants"] = json.loads(earlier.read_text()).get("variants", [])
+    done = {v["variant"] for v in report["variants"]}
     for name in [v for v in args.variants.split(",") if v]:
         if name not in VARIANTS:
             raise SystemExit(f"unknown variant {name!r}; known: {', '.join(VARIANTS)}")
+        if name in done:
+            continue
         report["variants"].append(variant(name, config, world, args.run, last))
         print(json.dumps(report["variants"][-1]), flush=True)
         (args.out / "diagnosis.json").write_text(json.dumps(report, indent=1))
