@@ -28,7 +28,9 @@ The world passes when, in means over the training seeds,
 about twice the re-training noise (``semial.campaign.findings.RETRAINING_NOISE``).
 These settings and thresholds were committed before the gate's first run on any world;
 they are not tuned. ``--capacity`` adds one run of the paper's full-width network on
-400 px views at N = 320 (its own pre-training), to tell the network's capacity apart from
+400 px views at N = 320 (its own pre-training), ``--capacity-200`` the full-width network
+on the study's 200 px views at N = 160 and 320 (issue 44; its own pre-training at 200 px),
+to tell the network's capacity apart from
 the world's: if it gains much over the study network at 320 views, the study network is
 what saturates.
 
@@ -70,6 +72,7 @@ from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower
 from semial.pretrain import render_labelled_set
 from semial.provenance import git_state
 from semial.training import train
+from sim3d.recipes import cache_dir
 
 SPREAD_SIZES = (40, 160, 320)
 """Training-set sizes of the spread views."""
@@ -81,6 +84,8 @@ POSE_SEED = 29
 """Seed of the spread views' positions (the same for every world and training seed)."""
 CAPACITY_SIZE = 320
 """Training-set size of the ``--capacity`` run."""
+CAPACITY_200_SIZES = (160, 320)
+"""Training-set sizes of the ``--capacity-200`` runs (training seed 1)."""
 MORE_DATA_PAYS = 0.04
 """Least spread(160) - spread(40), mIoU."""
 PLACE_MATTERS = 0.03
@@ -99,9 +104,11 @@ def gate_config(preset: str, sets: dict) -> CampaignConfig:
     return replace(config, precision=resolve_precision(config.precision, torch.device("cpu")))
 
 
-def capacity_config(config: CampaignConfig) -> CampaignConfig:
-    """``config`` with the paper's full-width network on 400 px views, pre-trained on
-    400 px crops."""
+def capacity_config(config: CampaignConfig, model: str = "paper") -> CampaignConfig:
+    """``config`` with the paper's full-width network: ``paper`` on 400 px views,
+    pre-trained on 400 px crops; ``paper-200`` on the config's own views and crops."""
+    if model == "paper-200":
+        return with_overrides(config, {"model": "paper"})
     return with_overrides(
         config,
         {"model": "paper", "mission": {"image_size": 400}, "pretrain": {"crop_size": 400}},
@@ -136,7 +143,7 @@ def clustered_poses(world: World, config: CampaignConfig, n: int) -> np.ndarray:
     return np.stack([camera_pose(x, y, h) for (x, y), h in zip(xy, z, strict=True)])
 
 
-def trainings(capacity: bool) -> list[dict]:
+def trainings(capacity: bool, capacity_200: bool = False) -> list[dict]:
     """Every training of the gate as (variant, images, train_seed, model) keys, in the order
     they run: the gate's terms (spread 40 and 160, clustered 40) before spread 320."""
     # The cells of the two gate terms first, then the rest of the curve.
@@ -149,6 +156,11 @@ def trainings(capacity: bool) -> list[dict]:
     ]
     if capacity:
         out.append(dict(variant="spread", images=CAPACITY_SIZE, train_seed=1, model="paper"))
+    if capacity_200:
+        out += [
+            dict(variant="spread", images=n, train_seed=1, model="paper-200")
+            for n in CAPACITY_200_SIZES
+        ]
     return out
 
 
@@ -271,7 +283,11 @@ def run_training(
         rng = np.random.default_rng([POSE_SEED, HOLDOUT_STREAM, job["images"]])
         data, validation = split_held_out(data, config.validation_share, rng)
     start = time.perf_counter()
-    result = train(model, data, validation, train_config)
+    # a training cut off (a session's end) goes on from its progress file on this machine
+    name = "-".join(str(v) for v in key_of(job)) + f"-{config.scene}-{config.precision}"
+    progress_file = cache_dir() / "gate-progress" / f"{name}.pt"
+    progress_file.parent.mkdir(parents=True, exist_ok=True)
+    result = train(model, data, validation, train_config, progress_file=progress_file)
     trained = time.perf_counter()
     scores = evaluate_model(config, world, model)
     return dict(
@@ -317,7 +333,7 @@ def run_trainings(
     worlds: dict[str, tuple[CampaignConfig, World]] = {}
     for job in todo:
         if job["model"] not in worlds:
-            cfg = config if job["model"] == "study" else capacity_config(config)
+            cfg = config if job["model"] == "study" else capacity_config(config, job["model"])
             worlds[job["model"]] = (cfg, World(cfg))
         row = run_training(job, *worlds[job["model"]], preset, sets)
         print(json.dumps(row), flush=True)
@@ -333,10 +349,14 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], help="config KEY=VALUE")
     parser.add_argument("--out", type=Path, required=True, help="JSON-lines file to append to")
     parser.add_argument("--capacity", action="store_true", help="add the full-width run")
+    parser.add_argument(
+        "--capacity-200", action="store_true", help="add the full-width runs at 200 px"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = gate_config(args.preset, parse_sets(args.set))
-    rows = run_trainings(trainings(args.capacity), config, args.out, args.preset, args.set)
+    jobs = trainings(args.capacity, args.capacity_200)
+    rows = run_trainings(jobs, config, args.out, args.preset, args.set)
     if rows:
         (args.out.parent / "gate.md").write_text(markdown(rows, config.scene))
         print(markdown(rows, config.scene))

@@ -22,6 +22,8 @@ def test_the_thresholds_are_the_pre_registered_ones():
     assert gate.TRAIN_SEEDS == (1, 2)
     keys = [gate.key_of(t) for t in gate.trainings(capacity=True)]
     assert len(keys) == 9 and keys[-1] == ("spread", 320, 1, "paper")
+    wide = [gate.key_of(t) for t in gate.trainings(capacity=False, capacity_200=True)][8:]
+    assert wide == [("spread", 160, 1, "paper-200"), ("spread", 320, 1, "paper-200")]
     # the gate's terms first: spread 40, 160 and clustered 40 before spread 320
     assert [k[:2] for k in keys[:6:2]] == [("spread", 40), ("spread", 160), ("clustered", 40)]
 
@@ -121,9 +123,10 @@ def test_held_out_validation_takes_a_share_of_the_views_and_never_trains_on_it(m
     seen = []
     real_train = gate.train
 
-    def capture(model, data, validation, config):
+    def capture(model, data, validation, config, **kwargs):
         seen.append((data, validation))
-        return real_train(model, data, validation, config, progress=False)
+        assert kwargs["progress_file"].parent.name == "gate-progress"  # a cut training goes on
+        return real_train(model, data, validation, config, **kwargs, progress=False)
 
     monkeypatch.setattr(gate, "train", capture)
     sets = {"validation": "held_out", "validation_share": 0.25, "retraining": {"steps": 10}}
