@@ -373,6 +373,17 @@ class _Campaign:
         phase(m, "evaluating")
         return self.record(m, log, train_data, result, clicks, t0, train_time)
 
+    def validation_seconds(self) -> float:
+        """Human seconds of the last validation set's labels by the config's cost model:
+        dense views as dense images; held-out images as the strategy charges its labels
+        (already in ``human_seconds``; ``self``'s as its dense warm-up images)."""
+        cost, v = self.config.labelling.cost, self.val_cost
+        if v is None:
+            return 0.0
+        if not v.paid:
+            return cost.seconds(v.images, 0, 0)
+        return self.strategy.seconds(cost, v.images, v.pixels, 0)
+
     def fly(self, m: int, rng: np.random.Generator) -> MissionLog:
         """Fly mission ``m`` under the budget, fusing every image into the map."""
         config, world, vmap = self.config, self.world, self.vmap
@@ -557,6 +568,7 @@ class _Campaign:
             # the labels that chose the weights (dense: not in human_*; held_out: in them)
             "validation_images": self.val_cost.images if self.val_cost else 0,
             "validation_pixels": self.val_cost.pixels if self.val_cost else 0,
+            "validation_seconds": round(self.validation_seconds(), 1),
             # the pseudo labels against the simulator's truth (measured, never trained on)
             "pseudo_accuracy": _accuracy(self.pseudo_conf),
             "pseudo_confusion": None if self.pseudo_conf is None else self.pseudo_conf.tolist(),

@@ -145,6 +145,7 @@ _AGGREGATED = (
     "human_seconds",
     "validation_images",
     "validation_pixels",
+    "validation_seconds",
     "miou",
     "accuracy",
     "ece",
@@ -432,23 +433,26 @@ def _labels_table(agg: dict) -> list[str]:
         "the seeds; `-`: a run written before validation labels were recorded.",
         "",
         "| planner / strategy | validation | training: images | training: pixels | "
-        "validation: images | validation: pixels | all: images | all: pixels |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "validation: images | validation: pixels | all: images | all: pixels | "
+        "all: human seconds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, t in agg.items():
         m = len(t["miou"]) - 1
         images, pixels = t["human_images"][m], t["human_pixels"][m]
         v_images, v_pixels = t["validation_images"][m], t["validation_pixels"][m]
+        seconds = t["human_seconds"][m]
         if t["validation"] == "held_out":  # already among the human's labels
             train_images, train_pixels = images - v_images, pixels - v_pixels
             all_images, all_pixels = images, pixels
         else:
             train_images, train_pixels = images, pixels
             all_images, all_pixels = images + v_images, pixels + v_pixels
+            seconds = seconds + t["validation_seconds"][m]
         lines.append(
             f"| {name} | {t['validation']} | {_count(train_images)} | {_count(train_pixels)} | "
             f"{_count(v_images)} | {_count(v_pixels)} | {_count(all_images)} | "
-            f"{_count(all_pixels)} |"
+            f"{_count(all_pixels)} | {_count(seconds)} |"
         )
     return lines
 

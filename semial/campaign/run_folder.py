@@ -86,16 +86,18 @@ METRICS_COLUMNS = (
     "human_seconds",
     "validation_images",
     "validation_pixels",
+    "validation_seconds",
     "pseudo_accuracy",
 )
 """Columns of metrics.csv: everything in them is decided by the config and the seed.
 ``human_clicks`` counts answered segments (strategy ``clicks``), ``human_seconds`` the
 human labelling effort by the config's cost model (``labelling.cost``); both cumulative,
-like ``human_images`` and ``human_pixels``. ``validation_images`` and ``validation_pixels``:
-the labels of the set that chose the mission's weights (``validation = "dense"``: not part
-of the human figures; ``"held_out"``: part of them). ``pseudo_accuracy``: the share of the
-training set's pseudo labels that equal the simulator's truth (empty without any; a
-measurement, state.json keeps the whole ``pseudo_confusion``)."""
+like ``human_images`` and ``human_pixels``. ``validation_images``, ``validation_pixels``
+and ``validation_seconds``: the labels of the set that chose the mission's weights
+(``validation = "dense"``: not part of the human figures; ``"held_out"``: part of them).
+``pseudo_accuracy``: the share of the training set's pseudo labels that equal the
+simulator's truth (empty without any; a measurement, state.json keeps the whole
+``pseudo_confusion``)."""
 
 TIMING_COLUMNS = ("mission", "wall_time_s", "train_time_s")
 """Columns of timings.csv."""

@@ -43,6 +43,7 @@ def row(mission, **extra):
         "human_seconds": 60.0 * (mission + 1),
         "validation_images": 2,
         "validation_pixels": 80,
+        "validation_seconds": 4.0,
         "pseudo_accuracy": 0.75,
         "wall_time_s": 9.75,
         "train_time_s": 6.5,
@@ -89,8 +90,8 @@ def test_missions_commit_in_order_into_state_and_tables(run):
     assert run.completed == 2
     assert (run.root / "metrics.csv").read_text().splitlines() == [
         HEADER,
-        "0,frontier,semi,0,5,1500,300,4,40,0.25,0.5,0.125,88.5,0,60.0,2,80,0.75",
-        "1,frontier,semi,0,10,3000,300,4,40,0.35,0.5,0.125,88.5,0,120.0,2,80,0.75",
+        "0,frontier,semi,0,5,1500,300,4,40,0.25,0.5,0.125,88.5,0,60.0,2,80,4.0,0.75",
+        "1,frontier,semi,0,10,3000,300,4,40,0.35,0.5,0.125,88.5,0,120.0,2,80,4.0,0.75",
     ]
     assert (run.root / "timings.csv").read_text().splitlines() == [
         "mission,wall_time_s,train_time_s",

@@ -45,8 +45,10 @@ def test_split_held_out_and_the_cost_of_a_validation_set():
 
 
 def test_the_labels_table_adds_dense_validation_and_splits_held_out():
-    def group(validation, images, pixels, v_images, v_pixels):
+    def group(validation, images, pixels, v_images, v_pixels, seconds=10.0, v_seconds=5.0):
         return {
+            "human_seconds": np.array([seconds]),
+            "validation_seconds": np.array([v_seconds]),
             "miou": np.array([0.5]),
             "human_images": np.array([images]),
             "human_pixels": np.array([pixels]),
@@ -62,11 +64,11 @@ def test_the_labels_table_adds_dense_validation_and_splits_held_out():
     }
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in _labels_table(agg)[9:]}
     # dense: the human's labels train, the dense views are added to them
-    assert rows["frontier / full"][:7] == ["dense", "100", "4000000", "49", "1960000", "149",
-                                           "5960000 |"]  # fmt: skip
+    assert rows["frontier / full"][:8] == ["dense", "100", "4000000", "49", "1960000", "149",
+                                           "5960000", "15 |"]  # fmt: skip
     # held_out: part of the human's labels, shown apart; the total is the human's
-    assert rows["frontier / semi"][:7] == ["held_out", "80", "20000", "20", "5000", "100",
-                                           "25000 |"]  # fmt: skip
+    assert rows["frontier / semi"][:8] == ["held_out", "80", "20000", "20", "5000", "100",
+                                           "25000", "10 |"]  # fmt: skip
     assert rows["old / run"][3:5] == ["-", "-"]
 
 
@@ -122,3 +124,7 @@ def test_held_out_images_validate_and_are_never_trained_on(held_out_run):
     # the human labelled them: they are in the campaign's human figures
     assert row["human_images"] == len(waypoints)
     assert row["human_pixels"] >= row["validation_pixels"] > 0
+    # semi's held-out labels cost what its sparse pixels cost, and are in human_seconds
+    cost = config.labelling.cost
+    assert row["validation_seconds"] == pytest.approx(row["validation_pixels"] * cost.pixel_s)
+    assert row["human_seconds"] == pytest.approx(row["human_pixels"] * cost.pixel_s, abs=0.1)
