@@ -303,6 +303,8 @@ def run_training(
         passes=round(result.steps * train_config.batch_size / len(data), 1),
         validate_every=train_config.plan(len(data))[1],
         stopped_early=result.stopped_early,
+        # each validation's mIoU and learning rate: where the schedule dropped and stopped
+        history=[[round(h.val_miou, 4), h.lr] for h in result.history],
         best_val_miou=round(result.best_val_miou, 4),
         miou=round(scores["miou"], 4),
         accuracy=round(scores["accuracy"], 4),

@@ -142,3 +142,4 @@ def test_held_out_validation_takes_a_share_of_the_views_and_never_trains_on_it(m
     assert row["validation"] == "held_out" and row["validation_images"] == 2
     assert row["validation_pixels"] == sum(int((s.labels != 255).sum()) for s in validation)
     assert row["passes"] == round(row["steps"] * 8 / 6, 1)  # passes over the 6 it trained on
+    assert len(row["history"]) * row["validate_every"] == row["steps"]  # one per validation
