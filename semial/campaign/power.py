@@ -34,6 +34,7 @@ __all__ = [
     "Interval",
     "claim_verdict",
     "paired_interval",
+    "pooled_spread",
     "power",
     "seeds_needed",
 ]
@@ -116,3 +117,15 @@ def claim_verdict(interval: Interval, claimed: float) -> str:
     if interval.low > 0:
         return REPRODUCED
     return INCONCLUSIVE
+
+
+def pooled_spread(groups: list[np.ndarray]) -> float:
+    """The pooled standard deviation of several groups of values (each of the same thing
+    measured again: one re-training on identical data at several seeds), ``sqrt(sum((n_i -
+    1) s_i^2) / sum(n_i - 1))``; groups of fewer than two values are left out; NaN if none
+    is left."""
+    kept = [np.asarray(g, float) for g in groups if len(g) >= 2]
+    df = sum(len(g) - 1 for g in kept)
+    if df == 0:
+        return math.nan
+    return math.sqrt(sum(float(((g - g.mean()) ** 2).sum()) for g in kept) / df)

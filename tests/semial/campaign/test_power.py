@@ -13,6 +13,7 @@ from semial.campaign.power import (
     Interval,
     claim_verdict,
     paired_interval,
+    pooled_spread,
     power,
     seeds_needed,
 )
@@ -56,3 +57,10 @@ def test_three_verdicts_on_hand_made_intervals():
     assert claim_verdict(paired_interval(np.array([0.1])), claimed) == INCONCLUSIVE
     with pytest.raises(ValueError, match="> 0"):
         claim_verdict(Interval(0.0, -1.0, 1.0, 3, 1.0), 0.0)
+
+
+def test_pooled_spread_weighs_each_group_by_its_degrees_of_freedom():
+    # groups (1, 3): s^2 = 2, df 1; (2, 4, 6): s^2 = 4, df 2 -> sqrt((2 + 8) / 3)
+    groups = [np.array([1.0, 3.0]), np.array([2.0, 4.0, 6.0]), np.array([9.0])]
+    assert pooled_spread(groups) == pytest.approx(math.sqrt(10 / 3))
+    assert math.isnan(pooled_spread([np.array([1.0])]))
