@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import sys
 from typing import Annotated
 
@@ -69,15 +70,35 @@ def _options(
     _DEBUG["on"] = debug
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a batch scheduler's stop): unwinds as Ctrl-C does, so a campaign's
+    loggers see the run stop (``status.json`` says ``stopped`` instead of its last phase
+    forever) and every file written so far stays whole."""
+
+
+_TERMINATED = {"on": False}
+
+
+def _terminate(signum: int, frame: object) -> None:
+    _TERMINATED["on"] = True
+    raise Terminated()
+
+
 def main() -> None:
     # Spinning OpenBLAS threads halve ray-casting speed; set before numpy is imported.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    signal.signal(signal.SIGTERM, _terminate)
     # A path that is not valid UTF-8 (a Linux file name may be any bytes) is echoed as
     # escapes on a strict-UTF-8 terminal, as stderr does already, not a UnicodeEncodeError.
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(errors="backslashreplace")
     try:
         app()
+    except SystemExit:
+        if _TERMINATED["on"]:  # typer ends a KeyboardInterrupt with exit code 130 itself
+            typer.secho("terminated; a campaign resumes with --resume", fg="yellow", err=True)
+            sys.exit(143)
+        raise
     except UserError as err:
         if _DEBUG["on"]:
             raise
@@ -107,6 +128,7 @@ def main() -> None:
             err=True,
         )
         sys.exit(2)
-    except KeyboardInterrupt:
-        typer.secho("interrupted; a campaign resumes with --resume", fg="yellow", err=True)
-        sys.exit(130)
+    except KeyboardInterrupt as err:
+        what = "terminated" if isinstance(err, Terminated) else "interrupted"
+        typer.secho(f"{what}; a campaign resumes with --resume", fg="yellow", err=True)
+        sys.exit(143 if isinstance(err, Terminated) else 130)

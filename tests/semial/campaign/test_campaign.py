@@ -231,6 +231,28 @@ def _kill_when(proc, ready, delay_s: float = 0.0) -> None:
     proc.wait()
 
 
+def test_a_terminated_run_says_it_stopped_and_resumes(smoke_run, tmp_path):
+    """SIGTERM (a batch scheduler's stop) in the first mission: exit 143, status.json says
+    "stopped" (not its last phase forever), and a resume ends as the uninterrupted run."""
+    out_ref, _ = smoke_run
+    out = tmp_path / "terminated"
+    cmd = [sys.executable, "-m", "semial", "campaign", "--preset", "smoke", "--planner"]
+    cmd += [PLANNER, "--out", str(out), "--threads", "1", "--quiet"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 600
+    while not any((out / "frames" / "mission_00").glob("*.npz")):
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read()
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait() == 143
+    assert b"terminated" in proc.stderr.read()
+    status = json.loads((out / "status.json").read_text())
+    assert status["phase"] == "stopped" and "Terminated" in status["detail"]
+    subprocess.run([*cmd, "--resume"], env=env, check=True, capture_output=True)
+    assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+
+
 def test_resume_after_sigkills_gives_the_same_metrics(smoke_run, tmp_path):
     """Killed at a (seeded) random moment of the first mission, resumed, killed again in
     the second mission, resumed to the end by two processes at once (one is refused): the
