@@ -322,6 +322,9 @@ class _Campaign:
     """``validation = "held_out"``: the keys of the waypoint images held out so far."""
     warm_validation: LabelledSet | None
     """``held_out`` with ``self``: its held-out warm-up images (None otherwise)."""
+    warm_train: LabelledSet | None
+    """``self`` with ``labelling.self_keep_warmup``: the warm-up images it trained on, which
+    join every re-training (None otherwise)."""
     val_cost: ValidationCost | None = None
     """The labels of the last re-training's validation set."""
     pseudo_conf: np.ndarray | None = None
@@ -464,6 +467,8 @@ class _Campaign:
         self.val_cost = validation_cost(validation, paid=config.validation == "held_out")
         k = world.scene.classes.num_classes
         self.pseudo_conf = pseudo_confusion(train_data, train_keys, self.store, k)
+        if self.warm_train is not None:  # self's human warm-up images, paid for already
+            train_data = LabelledSet([*train_data, *self.warm_train])
         mission_keys = set(log.frame_keys)
         add_training_counts(
             vmap, self.store, [key for key in train_keys if key in mission_keys], world.intrinsics
@@ -667,10 +672,12 @@ def _start(
         run.set_state("mixes", world.mixes())
     pretrained = pretrained_checkpoint(config, device, progress)
     strategy = strategy_for(config.labelling)
-    warm_validation = None
+    warm_validation = warm_train = None
     if strategy.warms_up and config.validation == "held_out":
         held_out = []  # self holds out warm-up images, not waypoint images
         warm_validation = warmup_sets(config, world)[1]
+    if strategy.warms_up and config.labelling.self_keep_warmup:
+        warm_train = warmup_sets(config, world)[0]
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
         if strategy.warms_up:
@@ -709,6 +716,7 @@ def _start(
         callbacks=callbacks,
         held_out=held_out,
         warm_validation=warm_validation,
+        warm_train=warm_train,
     )
 
 

@@ -165,6 +165,14 @@ class LabellingConfig:
     self_warmup_images: Annotated[int, Field(ge=1)] = 8
     """``self`` only: dense human-labelled images (random poses in the flown area) used to
     adapt the pre-trained model before the first mission; counted as label cost."""
+    self_pseudo: Literal["sparse", "dense"] = "sparse"
+    """``self`` only: ``sparse``, pseudo labels as ``semi`` draws them (``pseudo_alpha`` of
+    the ``pseudo_beta`` lowest map uncertainty); ``dense``, every observed pixel gets the
+    map's label, as the reference's self-supervised baseline renders "pixel-wise" pseudo
+    labels (docs/results/retraining/: the sparse rule draws 90 % building and clutter)."""
+    self_keep_warmup: bool = False
+    """``self`` only: the warm-up's dense human images join every re-training (they are
+    paid for already); False: re-trainings see pseudo labels only."""
     clicks: ClickConfig = field(default_factory=ClickConfig)
     """``clicks`` only: the click budget, which segments are shown, the annotator's errors."""
     cost: LabelCostConfig = field(default_factory=LabelCostConfig)

@@ -30,7 +30,7 @@ import numpy as np
 from semial.campaign.config import LabellingConfig
 from semial.campaign.frames import FrameStore
 from semial.campaign.strategies import Strategy, strategy_for
-from semial.label_selection import LabelSelection, pseudo_labels, scaled_alpha
+from semial.label_selection import pseudo_labels
 from semial.mapping import VoxelMap
 from semial.metrics import IGNORE_INDEX, confusion_matrix
 from semial.training import SOURCE_PSEUDO, LabelledSet, Sample, merge_labels
@@ -111,7 +111,6 @@ def training_set(
     for validation) are never in it. ``clicks`` takes its human labels from the map's fixed
     human classes, not from ``human``."""
     strategy = _strategy(strategy)
-    config = strategy.config
     samples, keys = [], []
     for key in store.keys():
         if key in exclude:
@@ -124,8 +123,7 @@ def training_set(
                 samples.append(Sample.from_labels(frame.rgb, lab_h))
                 keys.append(key)
             continue
-        alpha = scaled_alpha(config.pseudo_alpha, frame.labels.size)
-        selection = LabelSelection(alpha=alpha, beta=config.pseudo_beta)
+        selection = strategy.pseudo_selection(frame.labels.size)
         if view is None:
             view = vmap.render(frame.pose, intrinsics)
         candidates = strategy.pseudo_candidates(view, lab_h)

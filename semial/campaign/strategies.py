@@ -99,6 +99,13 @@ class Strategy:
         """(H, W) bool: the pixels pseudo labels may be drawn among."""
         return view.observed
 
+    def pseudo_selection(self, pixels: int) -> LabelSelection:
+        """How many of an image's ``pixels`` pseudo labels are drawn, and among which share
+        of the lowest map uncertainty (``pseudo_alpha`` scaled to the image area,
+        ``pseudo_beta``)."""
+        alpha = scaled_alpha(self.config.pseudo_alpha, pixels)
+        return LabelSelection(alpha=alpha, beta=self.config.pseudo_beta)
+
     def labelled_pixels(self, train_data: LabelledSet, human: dict[str, np.ndarray]) -> list[int]:
         """Human-labelled pixels per human-labelled image so far."""
         return [int((v != IGNORE_INDEX).sum()) for v in human.values()]
@@ -164,6 +171,11 @@ class Self(Strategy):
 
     def wants_pseudo(self, kind, has_human):
         return True
+
+    def pseudo_selection(self, pixels):
+        if self.config.self_pseudo == "dense":  # every candidate pixel
+            return LabelSelection(alpha=None, beta=1.0)
+        return super().pseudo_selection(pixels)
 
     def seconds(self, cost, images, pixels, clicks):
         return cost.seconds(images, 0, 0)  # its human images: the dense warm-up set

@@ -212,3 +212,19 @@ def test_pseudo_labels_from_a_map_of_the_truth_are_all_right_and_wrong_ones_are_
     first.labels[mine] = (first.labels[mine] + 1) % K
     conf2 = pseudo_confusion(data, train_keys, store, K)
     assert conf2.sum() == conf.sum() and np.trace(conf2) == conf.sum() - int(mine.sum())
+
+
+def test_self_with_dense_pseudo_labels_labels_every_observed_pixel_with_the_map(collected):
+    store, vmap, keys = collected
+    config = LabellingConfig(strategy="self", self_pseudo="dense")
+    data, train_keys = training_set(store, {}, vmap, config, INTRINSICS, np.random.default_rng(0))
+    assert train_keys == store.keys()
+    for sample, key in zip(data, train_keys, strict=True):
+        view = vmap.render(store.load(key).pose, INTRINSICS)
+        candidates = view.observed & (view.labels != IGNORE_INDEX) & np.isfinite(view.uncertainty)
+        assert np.array_equal(sample.source == SOURCE_PSEUDO, candidates)
+        assert np.array_equal(sample.labels[candidates], view.labels[candidates])
+    sparse, _ = training_set(
+        store, {}, vmap, LabellingConfig(strategy="self"), INTRINSICS, np.random.default_rng(0)
+    )
+    assert sum(s.count(SOURCE_PSEUDO) for s in sparse) < sum(s.count(SOURCE_PSEUDO) for s in data)

@@ -128,3 +128,65 @@ def test_held_out_images_validate_and_are_never_trained_on(held_out_run):
     cost = config.labelling.cost
     assert row["validation_seconds"] == pytest.approx(row["validation_pixels"] * cost.pixel_s)
     assert row["human_seconds"] == pytest.approx(row["human_pixels"] * cost.pixel_s, abs=0.1)
+
+
+@pytest.fixture(scope="module")
+def self_run(tmp_path_factory):
+    """A one-mission smoke campaign of ``self`` with held-out validation, its warm-up images
+    kept in every re-training and dense pseudo labels; every training's sets captured."""
+    seen = []
+    real_train = campaign_module.train
+
+    def capture(model, train_set, val_set, *args, **kwargs):
+        seen.append((train_set, val_set))
+        return real_train(model, train_set, val_set, *args, **kwargs)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(campaign_module, "train", capture)
+    labelling = {"strategy": "self", "self_keep_warmup": True, "self_pseudo": "dense"}
+    config = with_overrides(
+        campaign_preset("smoke"),
+        {"labelling": labelling, "missions": 1, "validation": "held_out"},
+    )
+    out = tmp_path_factory.mktemp("self") / "run"
+    try:
+        result = run_campaign(config, out, progress=False, tensorboard=False)
+    finally:
+        mp.undo()
+    return out, config, result, seen
+
+
+def test_self_holds_out_warm_up_images_and_keeps_the_others_in_training(self_run):
+    from semial.campaign.campaign import warmup_sets
+    from semial.campaign.world import World
+
+    out, config, result, seen = self_run
+    (warm_train, warm_val), (train_set, val_set) = seen  # the warm-up, then mission 0
+    rebuilt_train, rebuilt_val = warmup_sets(config, World(config))
+    assert len(warm_train) == len(rebuilt_train) == 1 and len(rebuilt_val) == 1  # 2 images
+    # the warm-up and every re-training validate on the held-out warm-up image
+    for val in (warm_val, val_set):
+        assert len(val) == 1 and np.array_equal(val[0].rgb, rebuilt_val[0].rgb)
+    # the kept warm-up image trains again in mission 0, the held-out one never
+    assert any(np.array_equal(s.rgb, rebuilt_train[0].rgb) for s in train_set)
+    assert not any(np.array_equal(s.rgb, rebuilt_val[0].rgb) for s in train_set)
+    row = result.rows[0]
+    assert row["train_images"] == len(train_set) and row["validation_images"] == 1
+    assert row["human_images"] == 2  # the warm-up set, held-out image included
+
+
+def test_dense_pseudo_labels_label_every_observed_pixel(self_run):
+    from semial.training import SOURCE_PSEUDO
+
+    out, config, result, seen = self_run
+    (_, _), (train_set, _) = seen
+    store = FrameStore(out / "frames")
+    # the map of mission 0 before its re-fusion is gone; the counts still show density:
+    # pseudo labels cover most of each image, far above semi's 0.625 %
+    pseudo = [s for s in train_set if (s.source == SOURCE_PSEUDO).any()]
+    assert len(pseudo) == len(store.keys(mission=0))
+    shares = [float((s.source == SOURCE_PSEUDO).mean()) for s in pseudo]
+    assert min(shares) > 0.1 and np.mean(shares) > 0.5
+    assert result.rows[0]["pseudo_pixels"] == sum(
+        int((s.source == SOURCE_PSEUDO).sum()) for s in pseudo
+    )
