@@ -475,6 +475,13 @@ _STUDY = CampaignConfig(
         schedule="plateau",
         validate_every=20,
         patience=5,
+        # Patience in passes over the data, a cap that grows with it (issue 44, the
+        # pre-registered probe in docs/results/retraining/): with validation every 20 steps
+        # a 320-view set got 2.5 passes before each rate drop and scored below 160 views
+        # (0.665 vs 0.682); validated every max(20 steps, 2 passes), capped at max(2000
+        # steps, 150 passes), 40 / 160 / 320 views score 0.644 / 0.697 / 0.735.
+        validate_every_passes=2.0,
+        budget_passes=150.0,
         # A deviation from the reference's plain cross entropy: at this scale (200 px, the
         # half-width network, <= 400 steps) cars and clutter are barely learned without it
         # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
@@ -522,6 +529,11 @@ PRESETS: dict[str, CampaignConfig] = {
         scene="places",
         validation_images=49,
         validation_layout="stratified",
+        # Every label the study uses is counted (issue 44): a fifth of each mission's
+        # human-labelled images validates, with the strategy's own labels, never trained
+        # on; the reference's 49 dense views (1.96 M labels no campaign pays for) are
+        # validation = "dense".
+        validation="held_out",
         evaluation=EvaluationConfig(scene="places-test", layout="tiled"),
         pretrain=replace(_STUDY.pretrain, scene="places-source"),
     ),

@@ -66,7 +66,14 @@ def test_retraining_keys_of_earlier_versions_read_into_their_section():
         retrain_frozen_blocks=section["frozen_blocks"],
         device="cuda",  # a config key then; the session's choice now, so a stored one is dropped
     )
-    assert CampaignConfig.from_dict(flat) == study
+    # a config of then had no schedule in passes: it reads as the schedule in steps
+    from dataclasses import replace
+
+    then = replace(
+        study,
+        retraining=replace(study.retraining, validate_every_passes=0.0, budget_passes=0.0),
+    )
+    assert CampaignConfig.from_dict(flat) == then
     old = with_overrides(study, {"retrain_steps": 1000, "retrain": "finetune"})
     assert (old.retraining.steps, old.retraining.start) == (1000, "finetune")
     assert old == with_overrides(study, {"retraining": {"steps": 1000, "start": "finetune"}})
