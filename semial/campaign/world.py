@@ -26,6 +26,7 @@ from semial.campaign.config import CampaignConfig
 from semial.campaign.protocol import start_position
 from semial.campaign.seeds import VALIDATION_STREAM, seed_stream
 from semial.mapping import VoxelMap
+from semial.metrics import IGNORE_INDEX
 from semial.planning import PlanningContext
 from semial.pretrain import random_poses, render_labelled_set
 from semial.training import LabelledSet
@@ -61,6 +62,7 @@ class World:
     def __init__(self, config: CampaignConfig) -> None:
         m = config.mission
         self.scene, self.area, self.test_area = _areas(config)
+        _check_labelled(config, self.area, self.test_area)
         self.intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
         self.renderer = Renderer(self.area)
         self.flight = config.flight
@@ -119,6 +121,28 @@ def _test_images(
         )
     frames = Renderer(test_area).render_many(poses, intrinsics)
     return np.stack([f.rgb for f in frames]), np.stack([f.labels for f in frames])
+
+
+def _check_labelled(config: CampaignConfig, area: Scene, test_area: Scene) -> None:
+    """SceneError before anything is flown when the flown area or the test area has no
+    labelled pixel: the simulated human labels from the flown area's ground truth, and a
+    test area without labels scores nothing (mIoU NaN)."""
+    if not (area.labels != IGNORE_INDEX).any():
+        raise SceneError(
+            f"the flown area of {config.scene!r} has no labelled pixel: the simulated human "
+            "and the validation views label from its ground truth; import the scene with "
+            "its labels"
+        )
+    if not (test_area.labels != IGNORE_INDEX).any():
+        where = (
+            f"the eastern {config.evaluation.test_fraction:.0%} of {config.scene!r}"
+            if config.evaluation.scene is None
+            else repr(config.evaluation.scene)
+        )
+        raise SceneError(
+            f"the test area ({where}) has no labelled pixel, so nothing could be scored; "
+            "set evaluation.test_fraction or evaluation.scene to a labelled area"
+        )
 
 
 def _areas(config: CampaignConfig) -> tuple[Scene, Scene, Scene]:

@@ -110,3 +110,25 @@ def test_stratified_views_put_one_view_in_each_grid_cell():
     again = stratified_views(scene, 7, 30.0, 10.0, np.random.default_rng(0))
     assert len(seven) == 7 and np.array_equal(seven, again)
     assert len({(int((x - 10) // 60), int((y - 10) // 60)) for x, y in seven[:, :2, 3]}) == 7
+
+
+@pytest.mark.parametrize("unlabelled, match", [("east", "test area"), ("all", "flown area")])
+def test_a_scene_without_labels_where_they_are_needed_is_refused_before_flying(
+    tmp_path, unlabelled, match
+):
+    from sim3d.recipes import resolve_scene
+    from sim3d.scene import Scene, SceneError
+
+    smoke = resolve_scene("smoke")
+    labels = smoke.labels.copy()
+    cut = labels.shape[1] if unlabelled == "all" else int(labels.shape[1] * 0.7)
+    labels[:, :cut] = labels[:, :cut] if unlabelled == "east" else IGNORE_INDEX
+    if unlabelled == "east":
+        labels[:, cut:] = IGNORE_INDEX  # the eastern 30 % that the test strip takes
+    scene = Scene(smoke.rgb, smoke.dsm, labels, smoke.gsd, smoke.classes, "unlabelled")
+    folder = scene.save(tmp_path / "scene")
+    config = with_overrides(
+        campaign_preset("smoke"), {"scene": str(folder), "evaluation": {"scene": None}}
+    )
+    with pytest.raises(SceneError, match=match):
+        World(config)
