@@ -165,11 +165,13 @@ class LabellingConfig:
     self_warmup_images: Annotated[int, Field(ge=1)] = 8
     """``self`` only: dense human-labelled images (random poses in the flown area) used to
     adapt the pre-trained model before the first mission; counted as label cost."""
-    self_pseudo: Literal["sparse", "dense"] = "sparse"
-    """``self`` only: ``sparse``, pseudo labels as ``semi`` draws them (``pseudo_alpha`` of
-    the ``pseudo_beta`` lowest map uncertainty); ``dense``, every observed pixel gets the
-    map's label, as the reference's self-supervised baseline renders "pixel-wise" pseudo
-    labels (docs/results/retraining/: the sparse rule draws 90 % building and clutter)."""
+    self_pseudo: Literal["sparse", "dense"] = "dense"
+    """``self`` only: ``dense``, every observed pixel gets the map's label, as the
+    reference's self-supervised baseline renders "pixel-wise" pseudo labels; ``sparse``
+    (what ``self`` did before issue 44), pseudo labels as ``semi`` draws them
+    (``pseudo_alpha`` of the ``pseudo_beta`` lowest map uncertainty), which on the places
+    world are 90 % building and clutter and made ``self`` unlearn its warm-up
+    (docs/results/retraining/)."""
     self_keep_warmup: bool = False
     """``self`` only: the warm-up's dense human images join every re-training (they are
     paid for already); False: re-trainings see pseudo labels only."""
@@ -426,7 +428,8 @@ LEGACY_RETRAINING_KEYS = {
 def upgrade_legacy_keys(data: dict, stored: bool = False) -> dict:
     """``data`` (plain config data or overrides) with the old top-level re-training keys
     moved into the ``retraining`` table, so old run folders resume and old sweep files run
-    as before. A key given both ways is refused.
+    as before. A key given both ways is refused. A stored config without
+    ``labelling.self_pseudo`` ran ``self`` with sparse pseudo labels, and says so.
 
     ``device`` was a config key too; where a run goes is now the session's choice
     (``run_campaign(device=...)``, ``--device``), recorded per session in state.json. A
@@ -442,6 +445,11 @@ def upgrade_legacy_keys(data: dict, stored: bool = False) -> dict:
                 "device = ...) or run_campaign(device=...)"
             )
         del out["device"]
+    labelling = out.get("labelling")
+    if stored and isinstance(labelling, dict) and "self_pseudo" not in labelling:
+        # ``self`` drew sparse pseudo labels before the setting existed (its default is the
+        # reference's dense labels now): a stored config says what its run did
+        out["labelling"] = {**labelling, "self_pseudo": "sparse"}
     if not LEGACY_RETRAINING_KEYS.keys() & out.keys():
         return out
     retraining = dict(out.get("retraining") or {})

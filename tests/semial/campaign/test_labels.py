@@ -198,9 +198,10 @@ def test_overlapping_images_count_their_common_voxels_twice(halves):
 
 
 def test_pseudo_labels_from_a_map_of_the_truth_are_all_right_and_wrong_ones_are_counted(collected):
-    # the map holds the ground truth as its prediction: every pseudo label is the truth
+    # the map holds the ground truth as its prediction: every sparse (most certain) pseudo
+    # label is the truth
     store, vmap, keys = collected
-    config = LabellingConfig(strategy="self")
+    config = LabellingConfig(strategy="self", self_pseudo="sparse")
     data, train_keys = training_set(store, {}, vmap, config, INTRINSICS, np.random.default_rng(0))
     conf = pseudo_confusion(data, train_keys, store, K)
     pseudo = sum(s.count(SOURCE_PSEUDO) for s in data)
@@ -225,6 +226,11 @@ def test_self_with_dense_pseudo_labels_labels_every_observed_pixel_with_the_map(
         assert np.array_equal(sample.source == SOURCE_PSEUDO, candidates)
         assert np.array_equal(sample.labels[candidates], view.labels[candidates])
     sparse, _ = training_set(
-        store, {}, vmap, LabellingConfig(strategy="self"), INTRINSICS, np.random.default_rng(0)
+        store,
+        {},
+        vmap,
+        LabellingConfig(strategy="self", self_pseudo="sparse"),
+        INTRINSICS,
+        np.random.default_rng(0),
     )
     assert sum(s.count(SOURCE_PSEUDO) for s in sparse) < sum(s.count(SOURCE_PSEUDO) for s in data)
