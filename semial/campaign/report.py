@@ -38,6 +38,7 @@ from semial.campaign.findings import (
     mean_spread,
     sample_std,
 )
+from semial.campaign.power import paired_interval, seeds_needed
 from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
 from semial.campaign.seen import district_raster, human_footprints, seen_shares
 from semial.campaign.strategies import STRATEGY_TYPES
@@ -489,8 +490,15 @@ def _comparisons(agg: dict) -> list[str]:
     return lines
 
 
+POWER_GAP = 0.03
+"""The paired gap the report sizes designs for (issue 45: a study must detect 0.03 mIoU in
+finding 1's equal-images comparison with 80 % power)."""
+
+
 def _equal_images_table(rows) -> list[str]:
-    """Each ``full`` group's mIoU minus coverage's at the same human images and seed."""
+    """Each ``full`` group's mIoU minus coverage's at the same human images and seed, with
+    the paired gap's 95 % interval and the seeds a design needs to detect ``POWER_GAP``
+    with 80 % power at the paired spread measured here."""
     if not rows:
         return []
     lines = [
@@ -498,17 +506,26 @@ def _equal_images_table(rows) -> list[str]:
         "## mIoU against coverage's at equal human images",
         "",
         "Coverage's curve at the same seed, read linearly at the planner's image counts"
-        " (missions outside coverage's range not compared); positive: above coverage.",
+        " (missions outside coverage's range not compared); positive: above coverage. The"
+        " interval is the paired t interval over seeds (`semial/campaign/power.py`); the"
+        f" seeds needed detect a paired gap of {POWER_GAP} with 80 % power at the spread of"
+        " these differences.",
         "",
         "| planner / strategy | seeds | final images | gap at its final images |"
-        " gap over its missions (mean) | missions compared |",
-        "| --- | --- | --- | --- | --- | --- |",
+        " 95 % interval | seeds for 80 % power | gap over its missions (mean) |"
+        " missions compared |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
+        interval = paired_interval(r.final_gap)
+        shown = (
+            "-" if not np.isfinite(interval.low) else f"[{interval.low:+.3f}, {interval.high:+.3f}]"
+        )
+        needed = seeds_needed(POWER_GAP, interval.spread) if np.isfinite(interval.spread) else None
         lines.append(
             f"| {r.group} | {len(r.seeds)} | {mean_spread(r.final_images, '.0f')} | "
-            f"{mean_spread(r.final_gap, '+.3f')} | {mean_spread(r.mean_gap, '+.3f')} | "
-            f"{', '.join(str(n) for n in r.compared)} |"
+            f"{mean_spread(r.final_gap, '+.3f')} | {shown} | {needed or '-'} | "
+            f"{mean_spread(r.mean_gap, '+.3f')} | {', '.join(str(n) for n in r.compared)} |"
         )
     return lines
 

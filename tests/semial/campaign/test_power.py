@@ -64,3 +64,24 @@ def test_pooled_spread_weighs_each_group_by_its_degrees_of_freedom():
     groups = [np.array([1.0, 3.0]), np.array([2.0, 4.0, 6.0]), np.array([9.0])]
     assert pooled_spread(groups) == pytest.approx(math.sqrt(10 / 3))
     assert math.isnan(pooled_spread([np.array([1.0])]))
+
+
+def test_the_report_prints_the_paired_gap_with_its_interval_and_the_seeds_needed():
+    from semial.campaign.findings import EqualImages
+    from semial.campaign.report import _equal_images_table
+
+    # the places study's three paired gaps at the final images: [-0.046, +0.042]
+    gaps = np.array([-0.018, 0.018, -0.006])
+    row = EqualImages(
+        "frontier / full",
+        np.array([0, 1, 2]),
+        np.array([123.0, 112.0, 103.0]),
+        gaps,
+        gaps,
+        np.array([5, 4, 5]),
+    )
+    line = _equal_images_table([row])[-1]
+    interval = paired_interval(gaps)
+    assert f"[{interval.low:+.3f}, {interval.high:+.3f}]" in line
+    assert f"| {seeds_needed(0.03, interval.spread)} |" in line
+    assert interval.low < 0 < interval.high  # this study cannot tell

@@ -157,7 +157,9 @@ def test_full_runs_are_compared_with_coverage_at_equal_images(tmp_path):
     assert "| coverage / full | 60 (1 seed) | 1/1 |" in lines
     assert "| frontier / full | 40 (1 seed) | 1/1 |" in lines
     # at 40 images coverage has 0.4: frontier is 0.1 above; 10 images lie before its range
-    assert "| frontier / full | 1 | 40 (1 seed) | +0.100 (1 seed) | +0.100 (1 seed) | 1 |" in lines
+    # one seed: no interval, no spread to size a design by
+    row = "| frontier / full | 1 | 40 (1 seed) | +0.100 (1 seed) | - | - | +0.100 (1 seed) | 1 |"
+    assert row in lines
 
     # a group that has run fewer missions makes the finals incomparable, and says so
     runs.append(make_run(tmp_path / "l0", "local", 0, [(0, 30, 9e5, 0.2, 0.5, 0)], **full))
