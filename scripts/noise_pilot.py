@@ -40,10 +40,9 @@ from semial.campaign.config import with_overrides
 from semial.campaign.power import pooled_spread
 from semial.campaign.run_folder import RunFolder, read_arrays
 from semial.campaign.seeds import HOLDOUT_STREAM, seed_stream
-from semial.campaign.validation import hold_out
+from semial.campaign.validation import split_held_out, validation_cost
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
-from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
 from semial.pretrain import render_labelled_set
 from semial.provenance import git_state
@@ -71,16 +70,12 @@ def rebuild_training_set(trial: Path, config, world: World, mission: int, draw: 
     train_samples, held = [], []
     for m, poses in enumerate(waypoint_poses(trial, mission + 1)):
         data = render_labelled_set(world.area, poses, world.intrinsics, world.renderer)
-        names = [str(i) for i in range(len(data))]
-        out = set()
         if config.validation == "held_out":
             stream = (m, HOLDOUT_STREAM) if draw == 0 else (m, HOLDOUT_STREAM, draw)
-            out = {
-                int(i)
-                for i in hold_out(names, config.validation_share, seed_stream(config.seed, *stream))
-            }
-        train_samples += [data[i] for i in range(len(data)) if i not in out]
-        held += [data[i] for i in sorted(out)]
+            rng = seed_stream(config.seed, *stream)
+            data, out = split_held_out(data, config.validation_share, rng)
+            held += list(out)
+        train_samples += list(data)
     return LabelledSet(train_samples), (LabelledSet(held) if held else None)
 
 
@@ -111,7 +106,7 @@ def run_one(trial: Path, sets: list[str], mission: int, seed: int, draw: int) ->
         train_images=len(train_set),
         validation=config.validation,
         validation_images=len(validation),
-        validation_pixels=int(sum((s.labels != IGNORE_INDEX).sum() for s in validation)),
+        validation_pixels=validation_cost(validation, config.validation == "held_out").pixels,
         steps=result.steps,
         passes=round(result.steps * cfg.batch_size / len(train_set), 1),
         miou=round(scores["miou"], 4),

@@ -62,10 +62,9 @@ from semial.campaign.config import CampaignConfig, campaign_preset, with_overrid
 from semial.campaign.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.protocol import nearest_corner
 from semial.campaign.seeds import HOLDOUT_STREAM
-from semial.campaign.validation import split_held_out
+from semial.campaign.validation import split_held_out, validation_cost
 from semial.campaign.world import World, nadir_views
 from semial.cli.common import parse_sets
-from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
 from semial.model.device import resolve_precision
 from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower
@@ -313,7 +312,7 @@ def run_training(
         test_images=len(world.test_rgb),
         validation=config.validation,
         validation_images=len(validation),
-        validation_pixels=int(sum((s.labels != IGNORE_INDEX).sum() for s in validation)),
+        validation_pixels=validation_cost(validation, config.validation == "held_out").pixels,
         train_s=round(trained - start, 1),
         test_s=round(time.perf_counter() - trained, 1),
         commit=git_state()[0],

@@ -643,9 +643,11 @@ def _start(
     store = FrameStore(run.root / "frames")
     done = run.completed
     human: dict[str, np.ndarray] = {}
+    strategy = strategy_for(config.labelling)
+    # held_out: waypoint images are held out (self holds out warm-up images instead)
     held_out = (
         [key for m in range(done) for key in held_out_keys(store, config, m)]
-        if config.validation == "held_out"
+        if config.validation == "held_out" and not strategy.warms_up
         else []
     )
     saved_prior = None
@@ -671,18 +673,14 @@ def _start(
     if "mixes" not in run.state():
         run.set_state("mixes", world.mixes())
     pretrained = pretrained_checkpoint(config, device, progress)
-    strategy = strategy_for(config.labelling)
-    warm_validation = warm_train = None
-    if strategy.warms_up and config.validation == "held_out":
-        held_out = []  # self holds out warm-up images, not waypoint images
-        warm_validation = warmup_sets(config, world)[1]
-    if strategy.warms_up and config.labelling.self_keep_warmup:
-        warm_train = warmup_sets(config, world)[0]
+    # self's warm-up images (8 renders): its warm-up trains on them, and held-out
+    # validation and self_keep_warmup read them in every re-training
+    warm_train, warm_validation = warmup_sets(config, world) if strategy.warms_up else (None, None)
     if done == 0:
         model = load_checkpoint(pretrained, num_classes=k, device=device).model
         if strategy.warms_up:
             _say(console, callbacks, "warming up (self): training on dense labels before mission 0")
-            model = _self_warmup(config, world, model, run, progress)
+            model = _self_warmup(config, world, model, run, progress, warm_train, warm_validation)
             save_checkpoint(
                 run.warmup_path,
                 model,
@@ -716,7 +714,7 @@ def _start(
         callbacks=callbacks,
         held_out=held_out,
         warm_validation=warm_validation,
-        warm_train=warm_train,
+        warm_train=warm_train if config.labelling.self_keep_warmup else None,
     )
 
 
@@ -818,12 +816,18 @@ def _knowledge(
 
 
 def _self_warmup(
-    config: CampaignConfig, world: World, model: ERFNet, run: RunFolder, progress: bool
+    config: CampaignConfig,
+    world: World,
+    model: ERFNet,
+    run: RunFolder,
+    progress: bool,
+    data: LabelledSet,
+    held: LabelledSet | None,
 ) -> ERFNet:
     """``self`` strategy: adapt the pre-trained model on a few dense human-labelled images
     of the flown area before the first mission (the reference's small in-domain set),
-    validated and stopped like every re-training."""
-    data, held = warmup_sets(config, world)
+    validated and stopped like every re-training; ``data``, ``held``: its images to train
+    and to validate on (``warmup_sets``)."""
     train(
         model,
         data,

@@ -72,10 +72,10 @@ def test_the_labels_table_adds_dense_validation_and_splits_held_out():
     assert rows["old / run"][3:5] == ["-", "-"]
 
 
-@pytest.fixture(scope="module")
-def held_out_run(tmp_path_factory):
-    """A one-mission smoke campaign with semi labels and held-out validation; every
-    re-training's training and validation set captured."""
+def captured_run(folder, overrides: dict):
+    """A smoke campaign of ``overrides`` run into ``folder / "run"`` with every training's
+    (training set, validation set) captured: the run folder, its config, its result and
+    the captured sets in the order they trained."""
     seen = []
     real_train = campaign_module.train
 
@@ -83,23 +83,18 @@ def held_out_run(tmp_path_factory):
         seen.append((train_set, val_set))
         return real_train(model, train_set, val_set, *args, **kwargs)
 
-    mp = pytest.MonkeyPatch()
-    mp.setattr(campaign_module, "train", capture)
-    config = with_overrides(
-        campaign_preset("smoke"),
-        {
-            "labelling": {"strategy": "semi"},
-            "missions": 1,
-            "validation": "held_out",
-            "validation_share": 0.4,
-        },
-    )
-    out = tmp_path_factory.mktemp("held") / "run"
-    try:
-        result = run_campaign(config, out, progress=False, tensorboard=False)
-    finally:
-        mp.undo()
-    return out, config, result, seen
+    config = with_overrides(campaign_preset("smoke"), overrides)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(campaign_module, "train", capture)
+        result = run_campaign(config, folder / "run", progress=False, tensorboard=False)
+    return folder / "run", config, result, seen
+
+
+@pytest.fixture(scope="module")
+def held_out_run(tmp_path_factory):
+    """One mission of semi labels with held-out validation."""
+    overrides = {"labelling": {"strategy": "semi"}, "missions": 1, "validation": "held_out"}
+    return captured_run(tmp_path_factory.mktemp("held"), {**overrides, "validation_share": 0.4})
 
 
 def test_held_out_images_validate_and_are_never_trained_on(held_out_run):
@@ -132,28 +127,11 @@ def test_held_out_images_validate_and_are_never_trained_on(held_out_run):
 
 @pytest.fixture(scope="module")
 def self_run(tmp_path_factory):
-    """A one-mission smoke campaign of ``self`` with held-out validation, its warm-up images
-    kept in every re-training and dense pseudo labels; every training's sets captured."""
-    seen = []
-    real_train = campaign_module.train
-
-    def capture(model, train_set, val_set, *args, **kwargs):
-        seen.append((train_set, val_set))
-        return real_train(model, train_set, val_set, *args, **kwargs)
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(campaign_module, "train", capture)
+    """One mission of ``self`` with held-out validation, its warm-up images kept in every
+    re-training and dense pseudo labels."""
     labelling = {"strategy": "self", "self_keep_warmup": True, "self_pseudo": "dense"}
-    config = with_overrides(
-        campaign_preset("smoke"),
-        {"labelling": labelling, "missions": 1, "validation": "held_out"},
-    )
-    out = tmp_path_factory.mktemp("self") / "run"
-    try:
-        result = run_campaign(config, out, progress=False, tensorboard=False)
-    finally:
-        mp.undo()
-    return out, config, result, seen
+    overrides = {"labelling": labelling, "missions": 1, "validation": "held_out"}
+    return captured_run(tmp_path_factory.mktemp("self"), overrides)
 
 
 def test_self_holds_out_warm_up_images_and_keeps_the_others_in_training(self_run):
