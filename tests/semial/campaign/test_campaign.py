@@ -497,7 +497,10 @@ def clicks_run(tmp_path_factory):
 
 def test_the_cost_model_totals_on_smoke_campaigns(smoke_run, clicks_run):
     header = (smoke_run[0] / "metrics.csv").read_text().splitlines()[0]
-    assert ",flight_time_s,human_clicks,human_seconds,iou_" in header
+    assert (
+        ",flight_time_s,human_clicks,human_seconds,validation_images,validation_pixels,"
+        "validation_seconds,pseudo_accuracy,iou_"
+    ) in header
     for row in read_rows(smoke_run[0]):  # semi: 2.4 s per sparse human pixel
         assert int(row["human_clicks"]) == 0
         assert float(row["human_seconds"]) == pytest.approx(2.4 * int(row["human_pixels"]))
