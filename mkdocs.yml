@@ -16,6 +16,8 @@ nav:
   - API reference:
       - sim3d: api/sim3d.md
       - semial.campaign: api/campaign.md
+      - semial.labelling and storage: api/labelling.md
+      - semial.analysis and continual: api/analysis.md
       - semial.mapping and planning: api/mapping.md
       - semial.model and training: api/model.md
       - semial.sweep: api/sweep.md

@@ -1794,8 +1794,8 @@ STUBS: tuple[tuple[str, str, Callable[..., Any] | None], ...] = (
     ("sim3d.importers:RastersConfig", "build", None),
     ("sim3d.importers:PointCloudConfig", "build", None),
     ("semial.viz", "LiveMission", None),
-    ("semial.campaign.report", "_curves", _figure),
-    ("semial.campaign.report", "_paths_figure", lambda original, run, path: None),
+    ("semial.analysis.report", "_curves", _figure),
+    ("semial.analysis.report", "_paths_figure", lambda original, run, path: None),
 )
 """Where real work starts (a mission, pre-training, a Ray trial, a sequence's test sets, a
 build, a render, a live viewer): while the CLI target runs, each is replaced by a stub that
@@ -1884,7 +1884,7 @@ def target_cli(env: Env) -> tuple[dict, Callable[..., None]]:
     from click.testing import CliRunner
 
     from semial.campaign.protocol import CAMPAIGN_PLANNERS
-    from semial.campaign.strategies import strategy_names
+    from semial.labelling.strategies import strategy_names
 
     commands = cli_commands()
     sandbox = env.root / "cli"

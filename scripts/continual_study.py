@@ -17,9 +17,9 @@ memories, each at seeds 0, 1, 2 (the seed sets the start corners and every rando
 Every re-training has the preset's budget (200 steps), so replay spends the same compute
 on more images. Measures per sequence: the accuracy matrix (test mIoU of the pre-trained
 model and of the model after each deployment on every world), ACC, BWT, FWT and forgetting
-(``semial.campaign.transfer``); storage (the buffer's bytes) and human labels per
+(``semial.continual.transfer``); storage (the buffer's bytes) and human labels per
 deployment. Verdicts, set before the first run, on means over the three seeds, with
-``RETRAINING_NOISE`` = 0.02 mIoU (``semial.campaign.findings``):
+``RETRAINING_NOISE`` = 0.02 mIoU (``semial.analysis.findings``):
 
 1. forgetting is measured when ``none``'s BWT < -2 x noise (else "no forgetting to cure");
 2. full replay reduces forgetting when BWT(full) - BWT(none) >= 2 x noise and exceeds the
@@ -49,10 +49,10 @@ from pathlib import Path
 import numpy as np
 
 from semial.campaign.config import with_overrides
-from semial.campaign.sequence import parse_sequence, run_sequence
-from semial.campaign.sequence_report import load_sequence, write_sequence_report
 from semial.cli.common import parse_sets
 from semial.config_io import load_toml
+from semial.continual.sequence import parse_sequence, run_sequence
+from semial.continual.sequence_report import load_sequence, write_sequence_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SEQUENCE = ROOT / "sequences" / "target-winter-town.toml"
@@ -71,8 +71,8 @@ def plan(memories=MEMORIES, seeds=SEEDS) -> list[tuple[str, int]]:
 def verdicts(folders: list[Path]) -> list[str]:
     """The four pre-registered verdicts (see the module docstring) over finished sequence
     folders of one planner and strategy; a verdict whose memories are missing says so."""
-    from semial.campaign.findings import RETRAINING_NOISE, sample_std
-    from semial.campaign.transfer import transfer_measures
+    from semial.analysis.findings import RETRAINING_NOISE, sample_std
+    from semial.continual.transfer import transfer_measures
 
     threshold = NOISE_MULTIPLE * RETRAINING_NOISE
     by_memory: dict[str, dict[int, tuple[float, float]]] = {}

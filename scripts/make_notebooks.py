@@ -131,7 +131,7 @@ config = with_overrides(campaign_preset("smoke"), {"missions": 1, "planner": "fr
                                                    "mission": {"budget_s": 60.0}})
 result = run_campaign(config, out, progress=False)
 result.rows""",
-        """from semial.campaign.report import write_report
+        """from semial.analysis.report import write_report
 report = write_report([out], out / "report")
 print(report.read_text())""",
         """from IPython.display import Image

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from semial.campaign.report import write_report
+from semial.analysis.report import write_report
 from semial.viz import export_run_html
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.images import depth_preview

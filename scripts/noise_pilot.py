@@ -9,7 +9,7 @@ order, dropout, augmentation) and scored on the trial's test set, with the trial
 plus ``--set`` values (e.g. the re-training schedule and validation the study will use).
 
 - **Re-training noise**: per trial and mission, the sample spread over the training seeds;
-  pooled over trials (:func:`semial.campaign.power.pooled_spread`) it is the noise of one
+  pooled over trials (:func:`semial.analysis.power.pooled_spread`) it is the noise of one
   re-training on identical data.
 - **Validation draw** (``--draws``, with ``validation = "held_out"``): at the first
   training seed, the held-out share drawn again with other streams (the draws ``1 ..``;
@@ -35,17 +35,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from semial.analysis.power import pooled_spread
 from semial.campaign.campaign import evaluate_model, pretrained_checkpoint, retrain_config
 from semial.campaign.config import with_overrides
-from semial.campaign.power import pooled_spread
-from semial.campaign.run_folder import RunFolder, read_arrays
+from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import HOLDOUT_STREAM, seed_stream
-from semial.campaign.validation import split_held_out, validation_cost
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
+from semial.labelling.validation import split_held_out, validation_cost
 from semial.model import load_checkpoint
 from semial.pretrain import render_labelled_set
 from semial.provenance import git_state
+from semial.storage.arrays import read_arrays
 from semial.training import LabelledSet, train
 from sim3d.camera import camera_pose
 

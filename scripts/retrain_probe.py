@@ -40,14 +40,14 @@ import torch
 
 from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, with_overrides
-from semial.campaign.frames import FrameStore
-from semial.campaign.labels import training_set
 from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import mission_seed
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
+from semial.labelling.training_set import training_set
 from semial.model import load_checkpoint
 from semial.model.device import resolve_precision
+from semial.storage.frames import FrameStore
 from semial.training import LabelledSet, train
 
 

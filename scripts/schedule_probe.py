@@ -20,7 +20,7 @@ The probe re-trains the gate's spread 40, 160 and 320 views of the places world 
 training seeds 1 and 2 with the new schedule, exactly as ``scripts/world_gate.py`` trains
 and scores them (dense validation on 49 stratified views, the tiled test town), and
 compares them with the gate's old-schedule rows (``docs/results/world/places/gate.jsonl``).
-With ``NOISE`` the re-training noise (``semial.campaign.findings.RETRAINING_NOISE``,
+With ``NOISE`` the re-training noise (``semial.analysis.findings.RETRAINING_NOISE``,
 0.02), on means over the two training seeds, the new schedule is **adopted** for the
 ``study`` and ``places`` presets when all of:
 
@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.findings import RETRAINING_NOISE, sample_std
+from semial.analysis.findings import RETRAINING_NOISE, sample_std
 from semial.cli.common import parse_sets
 
 ROOT = Path(__file__).resolve().parents[1]

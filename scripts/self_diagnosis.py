@@ -53,15 +53,15 @@ from semial.campaign.campaign import (
     retrain_config,
     warmup_sets,
 )
-from semial.campaign.frames import FrameStore
-from semial.campaign.labels import training_set
-from semial.campaign.run_folder import read_arrays
 from semial.campaign.seeds import mission_seed, seed_stream
 from semial.campaign.world import World
 from semial.cli.common import parse_sets
+from semial.labelling.training_set import training_set
 from semial.mapping import load_map
 from semial.metrics import IGNORE_INDEX
 from semial.model import load_checkpoint
+from semial.storage.arrays import read_arrays
+from semial.storage.frames import FrameStore
 from semial.training import LabelledSet, Sample, train
 from semial.training.dataset import SOURCE_PSEUDO
 

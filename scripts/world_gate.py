@@ -16,7 +16,7 @@ Each at two training seeds, scored on the preset's test town. The gate's own eva
 the same for every world it judges so that only the world differs: the test set tiles the
 test town with non-overlapping footprints, and the validation set is 49 views, one per
 cell of a 7 x 7 grid over the flown town. With ``--set validation=held_out`` (the
-campaign setting, :mod:`semial.campaign.validation`) a ``validation_share`` of the N views
+campaign setting, :mod:`semial.labelling.validation`) a ``validation_share`` of the N views
 validates instead and is never trained on: N counts every labelled view, as a campaign's
 human images do.
 
@@ -25,7 +25,7 @@ The world passes when, in means over the training seeds,
     spread(160) - spread(40)    >= 0.04 mIoU   (more data keeps paying), and
     spread(40)  - clustered(40) >= 0.03 mIoU   (where the data comes from matters),
 
-about twice the re-training noise (``semial.campaign.findings.RETRAINING_NOISE``).
+about twice the re-training noise (``semial.analysis.findings.RETRAINING_NOISE``).
 These settings and thresholds were committed before the gate's first run on any world;
 they are not tuned. ``--capacity`` adds one run of the paper's full-width network on
 400 px views at N = 320 (its own pre-training), ``--capacity-200`` the full-width network
@@ -57,14 +57,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from semial.analysis.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
-from semial.campaign.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.protocol import nearest_corner
 from semial.campaign.seeds import HOLDOUT_STREAM
-from semial.campaign.validation import split_held_out, validation_cost
 from semial.campaign.world import World, nadir_views
 from semial.cli.common import parse_sets
+from semial.labelling.validation import split_held_out, validation_cost
 from semial.model import load_checkpoint
 from semial.model.device import resolve_precision
 from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower

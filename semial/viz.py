@@ -104,7 +104,8 @@ def export_run_html(
     mission's answered segments (``clicks/mission_XX``, coloured by the class answered; hide
     the map in the viewer's tree to see them alone). An existing ``html`` file is replaced
     only with ``force``."""
-    from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
+    from semial.campaign.run_folder import RunFolder, RunFolderError
+    from semial.storage.arrays import read_arrays
     from sim3d.camera import Intrinsics, camera_pose
     from sim3d.files import check_output_file
 
@@ -145,8 +146,8 @@ def export_run_html(
 def _add_answers(viewer: SceneViewer, run: Path, vmap: VoxelMap, classes: ClassTable) -> None:
     """Each mission's answered segments (``clicks/mission_XX.npz``) as one point cloud; the
     final map holds every voxel id answered before (ids never change)."""
-    from semial.campaign.clicks import Answers
-    from semial.campaign.run_folder import read_arrays
+    from semial.labelling.clicks import Answers
+    from semial.storage.arrays import read_arrays
 
     for f in sorted((run / "clicks").glob("mission_*.npz")):
         answers = Answers.from_arrays(read_arrays(f))

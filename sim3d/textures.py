@@ -23,18 +23,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from sim3d.classes import IGNORE
 
-if TYPE_CHECKING:
-    from sim3d.town.places import PlaceTints
-
 __all__ = [
     "Material",
+    "PlaceTints",
     "STYLES",
     "Style",
     "cast_shadows",
@@ -74,6 +71,20 @@ class Material(IntEnum):
     CONTAINER = 52
     MISC = 53
     WATER = 54
+
+
+@dataclass(frozen=True)
+class PlaceTints:
+    """Colours by place (drawn by :func:`sim3d.town.places.place_tints`), for
+    :func:`synthesize_rgb`."""
+
+    zone: np.ndarray
+    """(H, W) int zone (superblock) id of each pixel; 0: none."""
+    gain: np.ndarray
+    """(Z, 256, 3) float32 colour gain per zone, material and channel (1: as painted)."""
+    keep: np.ndarray
+    """(Z, 256, 16) bool: which of a material's palette choices a zone's objects draw from
+    (a zone that keeps none of a material's choices draws from all)."""
 
 
 @dataclass(frozen=True)
@@ -529,7 +540,7 @@ def synthesize_rgb(
     (H, W) float32 DSM metres or None (no slope shading, no shadows), gsd metres/pixel,
     ``materials`` (H, W) uint8 :class:`Material` codes (``AUTO`` pixels get one from
     their class), ``instances`` (H, W) int32 object ids, ``tints`` colours by place
-    (:class:`sim3d.town.places.PlaceTints`: each object draws from its zone's share of
+    (:class:`PlaceTints`: each object draws from its zone's share of
     the palette, each pixel takes its zone's gain; ``rng`` draws the same numbers with
     or without). Same inputs and rng state give the same image.
     """

@@ -33,9 +33,9 @@ def collect_frames(scene: Scene, resolution_m: float, visits, k: int, intrinsics
     fuse each frame into a ``resolution_m`` map of ``k`` classes with the ground truth as
     the prediction (uncertainty 0.1), and store it in a FrameStore under ``folder``.
     Returns (store, map, frame keys in visit order)."""
-    from semial.campaign.frames import FrameStore
     from semial.mapping import VoxelMapConfig
     from semial.metrics import IGNORE_INDEX
+    from semial.storage.frames import FrameStore
     from sim3d.camera import camera_pose
     from sim3d.render import Renderer
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from semial.campaign.config import PRESETS
-from semial.label_selection import scaled_alpha
+from semial.labelling.selection import scaled_alpha
 
 pytestmark = pytest.mark.slow
 

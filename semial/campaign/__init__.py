@@ -1,4 +1,5 @@
-"""Missions and campaigns: the full active-learning loop, its configs and run folders."""
+"""One campaign: its config and presets, the loop of missions (fly, map, label, re-train,
+evaluate), the world it flies in, its run folder and telemetry."""
 
 from semial.campaign.campaign import CampaignResult, run_campaign
 from semial.campaign.config import (

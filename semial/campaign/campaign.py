@@ -22,20 +22,11 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from semial.campaign.clicks import Answers
 from semial.campaign.config import CampaignConfig
-from semial.campaign.frames import FrameStore
 from semial.campaign.knowledge import buffer_class_counts, overview_prior
-from semial.campaign.labels import (
-    add_training_counts,
-    human_seconds,
-    label_by_human,
-    pseudo_confusion,
-    training_set,
-)
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
-from semial.campaign.run_folder import RunFolder, read_arrays
+from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import (
     CLICK_STREAM,
     HOLDOUT_STREAM,
@@ -43,7 +34,6 @@ from semial.campaign.seeds import (
     mission_seed,
     seed_stream,
 )
-from semial.campaign.strategies import Strategy, strategy_for
 from semial.campaign.tracking import (
     Callbacks,
     CampaignCallback,
@@ -53,9 +43,18 @@ from semial.campaign.tracking import (
     TensorBoardLog,
     time_left_s,
 )
-from semial.campaign.validation import ValidationCost, hold_out, split_held_out, validation_cost
 from semial.campaign.world import TEST_SEED, World
 from semial.config_io import ConfigError
+from semial.labelling.clicks import Answers
+from semial.labelling.strategies import Strategy, strategy_for
+from semial.labelling.training_set import (
+    add_training_counts,
+    human_seconds,
+    label_by_human,
+    pseudo_confusion,
+    training_set,
+)
+from semial.labelling.validation import ValidationCost, hold_out, split_held_out, validation_cost
 from semial.mapping import VoxelMap, load_map, save_map
 from semial.mapping.threads import torch_threads
 from semial.metrics import IGNORE_INDEX, score
@@ -64,6 +63,9 @@ from semial.model.device import autocast_of, device_info, native_bfloat16, resol
 from semial.planning import PlanningContext, UnknownPrior
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
+from semial.storage.arrays import read_arrays
+from semial.storage.buffers import load_buffer
+from semial.storage.frames import FrameStore
 from semial.training import MODEL_PRESETS, LabelledSet, Sample, TrainConfig, train
 from semial.training.dataset import SOURCE_PSEUDO
 from semial.training.trainer import TrainResult
@@ -762,7 +764,6 @@ def pretrained_checkpoint(
 def _replay(config: CampaignConfig) -> list[Sample]:
     """The images of ``retraining.replay`` (none without it); a buffer of images of another
     size than the mission camera's is refused."""
-    from semial.campaign.memory import load_buffer
 
     if config.retraining.replay is None:
         return []

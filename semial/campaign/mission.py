@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from semial.campaign.frames import FrameStore
 from semial.mapping import VoxelMap
 from semial.metrics import IGNORE_INDEX
 from semial.model import Predictor
 from semial.planning import Planner, PlanningContext, check_start
+from semial.storage.frames import FrameStore
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.flight import Budget
 from sim3d.render import Frame, Renderer

@@ -14,7 +14,7 @@ Layout::
     checkpoints/mission_XX.pt, maps/mission_XX.npz, paths/mission_XX.npz,
     labels/mission_XX.npz, frames/mission_XX/*.npz, report/
     clicks/mission_XX.npz  strategy ``clicks``: the segments answered after each mission
-                           (:class:`semial.campaign.clicks.Answers`)
+                           (:class:`semial.labelling.clicks.Answers`)
     history/mission_XX.csv the mission's re-training per epoch: epoch, train_loss (nats),
                            val_miou, lr (:data:`HISTORY_COLUMNS`)
     prior.npz              ``knowledge.prior = "overview"``: the planners' prior over unknown
@@ -50,6 +50,7 @@ import torch
 from semial.campaign.config import CampaignConfig, resolve_threads
 from semial.config_io import ConfigError, load_toml, write_toml_atomic
 from semial.model.device import resolve_device, resolve_precision
+from semial.storage.arrays import read_arrays
 from sim3d.errors import UserError
 from sim3d.files import (
     FolderLock,
@@ -65,7 +66,6 @@ __all__ = [
     "TIMING_COLUMNS",
     "RunFolder",
     "RunFolderError",
-    "read_arrays",
 ]
 
 METRICS_COLUMNS = (
@@ -338,7 +338,7 @@ class RunFolder:
                 if int(path.name.split("_")[1].split(".")[0]) >= done:
                     path.unlink()
             drop_temporaries(folder)  # left by a write that was cut off
-        from semial.campaign.frames import FrameStore
+        from semial.storage.frames import FrameStore
 
         FrameStore(self.root / "frames").drop_missions_from(done)
 
@@ -399,16 +399,3 @@ class RunFolder:
     def load_labels(self, mission: int) -> dict[str, np.ndarray]:
         """The human labels :meth:`save_labels` wrote, by frame key."""
         return {k.replace("|", "/"): v for k, v in self.load_arrays("labels", mission).items()}
-
-
-def read_arrays(path: Path) -> dict[str, np.ndarray]:
-    """Every array of the run folder's ``.npz`` file ``path``; a damaged or truncated file
-    (a crash can leave any file short) is a RunFolderError naming it."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except Exception as err:  # zipfile, zlib and numpy's header parser raise many types
-        raise RunFolderError(
-            f"{path} is damaged ({err}); the run cannot be read from it. Restore the file, "
-            "or start over with --force"
-        ) from None

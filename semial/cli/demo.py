@@ -21,8 +21,8 @@ def demo(
 
     Example: semial demo --out runs/demo
     """
+    from semial.analysis.report import write_report
     from semial.campaign import campaign_preset, run_campaign, with_overrides
-    from semial.campaign.report import write_report
 
     config = with_overrides(
         campaign_preset(preset), {"planner": planner, "labelling": {"strategy": strategy}}

@@ -193,7 +193,7 @@ def list_(
         rows = {name: _first_line(cls.__doc__) for name, cls in PLANNERS.items()}
         rows["coverage_rotating"] = "the lawnmower that changes its start corner every mission"
     elif what == "strategies":
-        from semial.campaign.strategies import STRATEGY_TYPES
+        from semial.labelling.strategies import STRATEGY_TYPES
 
         rows = {name: cls.description for name, cls in STRATEGY_TYPES.items()}
     elif what == "scenes":
@@ -227,8 +227,8 @@ def report(
 
     Example: semial report runs/study/*-seed? --out reports/study
     """
-    from semial.campaign.report import write_report
-    from semial.campaign.sequence_report import is_sequence_folder, write_sequence_report
+    from semial.analysis.report import write_report
+    from semial.continual.sequence_report import is_sequence_folder, write_sequence_report
 
     sequences = [is_sequence_folder(r) for r in runs]
     if any(sequences) and not all(sequences):

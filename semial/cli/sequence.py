@@ -1,4 +1,4 @@
-"""``semial sequence``: a deployment sequence (:mod:`semial.campaign.sequence`)."""
+"""``semial sequence``: a deployment sequence (:mod:`semial.continual.sequence`)."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def sequence(
     """
     import numpy as np
 
-    from semial.campaign.sequence import parse_sequence, run_sequence
     from semial.config_io import load_toml
+    from semial.continual.sequence import parse_sequence, run_sequence
 
     if out is None:
         raise typer.BadParameter("give the sequence folder: --out DIR", param_hint="--out")

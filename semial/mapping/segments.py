@@ -1,5 +1,5 @@
 """Map segments: connected groups of observed voxels that share the map's most likely class,
-the units a human labels with one click (:mod:`semial.campaign.clicks`).
+the units a human labels with one click (:mod:`semial.labelling.clicks`).
 
 Neighbours. Two observed voxels are neighbours when their grid cells touch (the
 26-neighbourhood: a face, an edge or a corner), so that a surface sloping by one voxel per
@@ -22,7 +22,7 @@ holds more than ``max_voxels`` voxels. Same map, same segments.
 Scores (:func:`segment_scores`), for choosing which segments to show: ``uncertainty`` (the
 mean model uncertainty of its voxels), ``impurity`` (the mean region impurity of its border
 voxels: the entropy of the most-likely-class histogram of each voxel and its observed
-neighbours, the 3D counterpart of :func:`semial.label_selection.region_impurity`), ``size`` (its
+neighbours, the 3D counterpart of :func:`semial.labelling.selection.region_impurity`), ``size`` (its
 voxels) and ``random`` (the baselines).
 """
 

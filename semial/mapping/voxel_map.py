@@ -12,7 +12,7 @@ indexed by id (ids never change, so planners may keep them):
 - ``hits`` (n,) uint32: depth pixels fused into the voxel; known <=> hits > 0;
 - ``train_counts`` (n,) float32: how often the voxel appeared in human-labelled pixels;
 - fixed human classes (n,) uint8 (``HUMAN_NONE`` = none): a human's answer for the voxel
-  (one-click labels, :mod:`semial.campaign.clicks`); fusion and :meth:`VoxelMap.recompute`
+  (one-click labels, :mod:`semial.labelling.clicks`); fusion and :meth:`VoxelMap.recompute`
   never change it (the belief stays the model's).
 
 Sparse layers put the class axis last, like probabilities (H, W, K) everywhere else.

@@ -577,7 +577,7 @@ def _run_trials(spec: SweepSpec, out: Path, console: Console, address: str | Non
     if done and (todo or not (out / RESULTS).is_file()):
         console.log(f"results: {write_results(spec, out)}")
     if done and (todo or not (out / "report" / "report.md").is_file()):
-        from semial.campaign.report import write_report
+        from semial.analysis.report import write_report
 
         write_report(done, out / "report", force=True)
         console.log(f"report: {out / 'report' / 'report.md'}")

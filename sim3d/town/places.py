@@ -16,9 +16,9 @@ Three things here, each off unless a recipe asks for it (``TownConfig.place_vari
   roof families (which pitched and which flat roof material its buildings use), lawn kind
   (mown grass or meadow) and tree kind (broadleaf or conifer); each object adopts its
   zone's choice with probability ``variety``.
-* **Colours by place** (:class:`PlaceTints`): per zone and material a brightness gain and
-  a colour tint, and a subset of the palette's choices its objects draw from, applied by
-  :func:`sim3d.textures.synthesize_rgb`.
+* **Colours by place** (:class:`sim3d.textures.PlaceTints`): per zone and material a
+  brightness gain and a colour tint, and a subset of the palette's choices its objects draw
+  from, applied by :func:`sim3d.textures.synthesize_rgb`.
 
 Every draw comes from a random stream of its own (:func:`place_rng`), so a recipe with the
 features off draws exactly what it drew before.
@@ -26,15 +26,12 @@ features off draws exactly what it drew before.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from sim3d.textures import Material
+from sim3d.textures import Material, PlaceTints
 
 __all__ = [
     "RARE_KINDS",
-    "PlaceTints",
     "place_rare_zones",
     "place_rng",
     "place_tints",
@@ -127,19 +124,6 @@ def vary_materials(
     sel = adopt[inst] & (zone > 0)
     out[sel] = remap[zone[sel], mat[sel]]
     return out
-
-
-@dataclass(frozen=True)
-class PlaceTints:
-    """Colours by place, for :func:`sim3d.textures.synthesize_rgb`."""
-
-    zone: np.ndarray
-    """(H, W) int zone (superblock) id of each pixel; 0: none."""
-    gain: np.ndarray
-    """(Z, 256, 3) float32 colour gain per zone, material and channel (1: as painted)."""
-    keep: np.ndarray
-    """(Z, 256, 16) bool: which of a material's palette choices a zone's objects draw from
-    (a zone that keeps none of a material's choices draws from all)."""
 
 
 def place_tints(zone: np.ndarray, variety: float, rng: np.random.Generator) -> PlaceTints:

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from tests.semial.campaign.test_sequence_report import make_sequence
 
 ROOT = Path(__file__).resolve().parents[2]

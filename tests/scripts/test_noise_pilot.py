@@ -34,8 +34,8 @@ def test_the_summary_pools_seeds_and_draws_apart():
 def test_a_rebuilt_training_set_is_the_campaigns_held_out_images_apart(tmp_path):
     from semial.campaign import campaign_preset, run_campaign, with_overrides
     from semial.campaign.campaign import held_out_keys
-    from semial.campaign.frames import FrameStore
     from semial.campaign.world import World
+    from semial.storage.frames import FrameStore
 
     config = with_overrides(
         campaign_preset("smoke"), {"labelling": {"strategy": "full"}, "validation": "held_out"}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from sim3d.recipes import load_recipe
-from sim3d.textures import STYLES, Material, synthesize_rgb
+from sim3d.textures import STYLES, Material, PlaceTints, synthesize_rgb
 from sim3d.town import DISTRICTS, TownConfig, generate_layout, generate_town
-from sim3d.town.places import RARE_KINDS, PlaceTints
+from sim3d.town.places import RARE_KINDS
 
 BUILDING, LOW_VEG = 1, 2
 

@@ -512,7 +512,7 @@ def test_the_cost_model_totals_on_smoke_campaigns(smoke_run, clicks_run):
 def test_strategy_clicks_runs_a_smoke_campaign_end_to_end(clicks_run, tmp_path):
     import numpy as np
 
-    from semial.campaign.clicks import Answers
+    from semial.labelling.clicks import Answers
     from semial.mapping import load_map
     from semial.viz import export_run_html
     from sim3d.recipes import resolve_scene
@@ -550,7 +550,7 @@ def test_strategy_clicks_runs_a_smoke_campaign_end_to_end(clicks_run, tmp_path):
 
 
 def test_the_report_puts_clicks_against_semi_in_seconds(smoke_run, clicks_run, tmp_path):
-    from semial.campaign.report import write_report
+    from semial.analysis.report import write_report
 
     report = write_report([smoke_run[0], clicks_run[0]], tmp_path / "report").read_text()
     assert (tmp_path / "report" / "curves_vs_seconds.png").is_file()

@@ -7,8 +7,8 @@ from typing import ClassVar
 import pytest
 
 from semial.campaign import campaign_preset, protocol, run_campaign, strategies, with_overrides
-from semial.campaign.strategies import Full, register_strategy
 from semial.config_io import ConfigError
+from semial.labelling.strategies import Full, register_strategy
 from semial.planning import PLANNERS, CoverageConfig
 
 

@@ -6,10 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from semial.campaign.frames import FrameStore
 from semial.campaign.mission import Perception, fly_mission, stream_points
 from semial.mapping import VoxelMapConfig
 from semial.planning import Leg, PlanningContext, StartError
+from semial.storage.frames import FrameStore
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.render import Renderer
 from tests.fixtures import make_scene

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from semial.campaign import RunFolder, RunFolderError, campaign_preset, with_overrides
-from semial.campaign.frames import FrameStore
 from semial.campaign.run_folder import METRICS_COLUMNS
 from semial.config_io import load_toml
+from semial.storage.frames import FrameStore
 from sim3d.files import FolderInUseError
 
 HEADER = ",".join(METRICS_COLUMNS)
@@ -349,7 +349,7 @@ def test_precision_auto_is_resolved_once_and_kept_on_resume(tmp_path, monkeypatc
 def test_a_flipped_bit_in_saved_arrays_is_named_never_a_traceback(tmp_path):
     """zipfile, zlib and numpy's header parser raise many types for one flipped bit
     (zlib.error, TokenError, NotImplementedError were found): all are the file's error."""
-    from semial.campaign.run_folder import read_arrays
+    from semial.storage.arrays import read_arrays
 
     good = tmp_path / "good.npz"
     np.savez_compressed(good, labels=np.arange(600, dtype=np.uint8).reshape(20, 30))

@@ -4,8 +4,8 @@ test_sequence.py)."""
 
 from pathlib import Path
 
-from semial.campaign.sequence import parse_sequence
 from semial.config_io import load_toml
+from semial.continual.sequence import parse_sequence
 from tests.semial.cli.runner import assert_user_error, semial_cli
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -203,7 +203,7 @@ def test_finished_trials_kept_as_their_small_files_count_as_finished(grid_sweep,
     # copied back into a sweep folder they are not run again, and the report reads them.
     import shutil
 
-    from semial.campaign.report import load_run
+    from semial.analysis.report import load_run
 
     out, _ = grid_sweep
     seed0 = dict(GRID, grid={"planner": ["coverage", "frontier"], "seed": [0]})

@@ -10,13 +10,13 @@ import pytest
 import tomli_w
 
 from semial.campaign import campaign_preset, with_overrides
-from semial.campaign.sequence import (
+from semial.config_io import ConfigError
+from semial.continual.sequence import (
     Deployment,
     SequenceConfig,
     deployment_config,
     run_sequence,
 )
-from semial.config_io import ConfigError
 
 
 def two_worlds() -> SequenceConfig:
@@ -177,10 +177,11 @@ def test_each_deployment_plans_with_the_carried_models_overview_prior(tmp_path):
 @pytest.mark.slow
 def test_the_uncertain_memory_scores_images_by_the_deployments_final_model(tmp_path):
     from semial.campaign.campaign import image_uncertainty
-    from semial.campaign.memory import load_buffer
-    from semial.campaign.run_folder import RunFolder, read_arrays
+    from semial.campaign.run_folder import RunFolder
     from semial.mapping.threads import torch_threads
     from semial.model import load_checkpoint
+    from semial.storage.arrays import read_arrays
+    from semial.storage.buffers import load_buffer
 
     seq = replace(two_worlds(), memory="uncertain", buffer_size=2)
     run_sequence(seq, tmp_path / "seq", progress=False)

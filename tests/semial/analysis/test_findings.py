@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from semial.campaign.findings import (
+from semial.analysis.findings import (
     Curves,
     against_coverage,
     clicks_to_reach,

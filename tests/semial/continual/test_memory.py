@@ -1,17 +1,14 @@
-"""Memory strategies: what each keeps of the images offered to it, and that a buffer reads
-back as written."""
+"""Memory strategies: what each keeps of the images offered to it."""
 
 import numpy as np
 import pytest
 
-from semial.campaign.memory import (
+from semial.continual.memory import (
     FullReplay,
     NoMemory,
     ReservoirReplay,
     UncertainReplay,
-    load_buffer,
     memory_for,
-    save_buffer,
 )
 from semial.training import LabelledSet, Sample
 
@@ -70,19 +67,6 @@ def test_same_seed_same_reservoir():
         memory.update(images(0, 20), rng)
         memory.update(images(20, 20), rng)
     assert ids(a) == ids(b)
-
-
-def test_a_buffer_reads_back_as_written(tmp_path):
-    memory = memory_for("full", 0)
-    memory.update(images(0, 3), np.random.default_rng(0))
-    save_buffer(tmp_path / "memory.npz", memory)
-    samples, seen, scores = load_buffer(tmp_path / "memory.npz")
-    assert seen == 3 and len(scores) == 3 and np.isnan(scores).all()  # full scores nothing
-    for got, want in zip(samples, memory.buffer, strict=True):
-        for name in ("rgb", "labels", "source"):
-            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
-    save_buffer(tmp_path / "empty.npz", memory_for("none", 0))
-    assert load_buffer(tmp_path / "empty.npz") == ([], 0, [])
 
 
 def test_the_uncertain_memory_keeps_the_least_certain_images():

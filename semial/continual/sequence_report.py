@@ -4,7 +4,7 @@ map, the transfer measures with their spread over the seeds, and per deployment 
 human labels, replayed images and memory size.
 
 Spreads are sample standard deviations over the seeds (ddof = 1; 0 for one seed), as in
-the campaign report (:func:`semial.campaign.findings.sample_std`).
+the campaign report (:func:`semial.analysis.findings.sample_std`).
 """
 
 from __future__ import annotations
@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from semial.campaign.findings import sample_std
-from semial.campaign.report import install_report
+from semial.analysis.findings import sample_std
+from semial.analysis.report import install_report
 from semial.campaign.run_folder import RunFolderError
-from semial.campaign.sequence import MARKER, SequenceConfig
-from semial.campaign.transfer import TransferMeasures, transfer_measures
 from semial.config_io import load_toml
+from semial.continual.sequence import MARKER, SequenceConfig
+from semial.continual.transfer import TransferMeasures, transfer_measures
 from sim3d.files import check_output_folder, new_folder
 
 __all__ = ["is_sequence_folder", "write_sequence_report"]

@@ -28,8 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from semial.campaign.config import CampaignConfig
-from semial.campaign.findings import (
+from semial.analysis.findings import (
     RULES_SET,
     Curves,
     against_coverage,
@@ -38,10 +37,12 @@ from semial.campaign.findings import (
     mean_spread,
     sample_std,
 )
-from semial.campaign.power import paired_interval, seeds_needed
-from semial.campaign.run_folder import RunFolder, RunFolderError, read_arrays
-from semial.campaign.seen import district_raster, human_footprints, seen_shares
-from semial.campaign.strategies import STRATEGY_TYPES
+from semial.analysis.power import paired_interval, seeds_needed
+from semial.analysis.seen import district_raster, human_footprints, seen_shares
+from semial.campaign.config import CampaignConfig
+from semial.campaign.run_folder import RunFolder, RunFolderError
+from semial.labelling.strategies import STRATEGY_TYPES
+from semial.storage.arrays import read_arrays
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
 
 if TYPE_CHECKING:
@@ -478,7 +479,7 @@ def _comparisons(agg: dict) -> list[str]:
             lines.append(f"| {name} | {mean_spread(images, '.0f')} | {reached}/{len(images)} |")
     lines += _equal_images_table(against_coverage(curves))
     lines += ["", "## The reference's findings", ""]
-    lines += [f"Verdict rules as set on {RULES_SET} (`semial/campaign/findings.py`).", ""]
+    lines += [f"Verdict rules as set on {RULES_SET} (`semial/analysis/findings.py`).", ""]
     missions = {name: len(t["miou"]) for name, t in agg.items()}
     if len(set(missions.values())) > 1:
         # A partly finished sweep: "final" means a different mission in each group.
@@ -507,7 +508,7 @@ def _equal_images_table(rows) -> list[str]:
         "",
         "Coverage's curve at the same seed, read linearly at the planner's image counts"
         " (missions outside coverage's range not compared); positive: above coverage. The"
-        " interval is the paired t interval over seeds (`semial/campaign/power.py`); the"
+        " interval is the paired t interval over seeds (`semial/analysis/power.py`); the"
         f" seeds needed detect a paired gap of {POWER_GAP} with 80 % power at the spread of"
         " these differences.",
         "",

@@ -1,16 +1,16 @@
-"""Tests of semial.campaign.validation and of the held-out validation setting in a
+"""Tests of semial.labelling.validation and of the held-out validation setting in a
 campaign: what is held out, that it is never trained on, and that every report counts it."""
 
 import numpy as np
 import pytest
 
 import semial.campaign.campaign as campaign_module
+from semial.analysis.report import _labels_table
 from semial.campaign import campaign_preset, run_campaign, with_overrides
 from semial.campaign.campaign import held_out_keys
-from semial.campaign.frames import FrameStore
-from semial.campaign.report import _labels_table
-from semial.campaign.validation import hold_out, split_held_out, validation_cost
+from semial.labelling.validation import hold_out, split_held_out, validation_cost
 from semial.metrics import IGNORE_INDEX
+from semial.storage.frames import FrameStore
 from semial.training import LabelledSet, Sample
 
 

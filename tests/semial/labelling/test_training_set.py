@@ -5,17 +5,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from semial.campaign.config import LabellingConfig
-from semial.campaign.frames import FrameStore
-from semial.campaign.labels import (
+from semial.labelling.config import LabellingConfig
+from semial.labelling.selection import region_impurity, scaled_alpha
+from semial.labelling.training_set import (
     add_training_counts,
     label_by_human,
     pseudo_confusion,
     training_set,
 )
-from semial.label_selection import region_impurity, scaled_alpha
 from semial.mapping import VoxelMapConfig, backproject
 from semial.metrics import IGNORE_INDEX
+from semial.storage.frames import FrameStore
 from semial.training import SOURCE_HUMAN, SOURCE_PSEUDO
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.render import Renderer

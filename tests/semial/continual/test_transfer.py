@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from semial.campaign.transfer import transfer_measures
+from semial.continual.transfer import transfer_measures
 
 # rows: pre-trained, after deployment 0, 1, 2; columns: worlds 0, 1, 2
 R = np.array(

@@ -1,12 +1,12 @@
 """A deployment sequence: one robot flown over one world after another, the model carried
 from each deployment to the next, scored after each on every world of the sequence (issue
-31; the measures are in :mod:`semial.campaign.transfer`).
+31; the measures are in :mod:`semial.continual.transfer`).
 
 Each deployment is an ordinary campaign (the sequence's ``campaign`` config, with the
 deployment's scene and test scene) in its own run folder ``OUT/deployment_NN``; from the
 second on, it starts from the previous deployment's final model (``pretrain.weights``), and
 ``retraining.start = "pretrained"`` re-trains from that start after each mission. What it
-keeps of earlier worlds is the sequence's ``memory`` (:mod:`semial.campaign.memory`): after
+keeps of earlier worlds is the sequence's ``memory`` (:mod:`semial.continual.memory`): after
 each deployment the memory is offered the deployment's last training set, and its buffer
 (``OUT/memory_NN.npz``) joins every re-training of the next deployment
 (``retraining.replay``); ``none`` keeps nothing (fine-tuning on the new world only).
@@ -36,8 +36,8 @@ from pydantic import Field, field_validator
 from pydantic.dataclasses import dataclass as config_dataclass
 
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
-from semial.campaign.transfer import TransferMeasures, transfer_measures
 from semial.config_io import STRICT, ConfigError, from_plain, load_toml, to_plain, write_toml_atomic
+from semial.continual.transfer import TransferMeasures, transfer_measures
 from semial.training import LabelledSet
 from sim3d.files import FolderLock, check_output_folder, write_atomic
 
@@ -75,14 +75,14 @@ class SequenceConfig:
     ``scene`` and ``evaluation.scene`` are replaced by each deployment's."""
     memory: str = "none"
     """What is kept of earlier worlds: ``none``, ``full``, ``reservoir`` or ``uncertain``
-    (:data:`semial.campaign.memory.MEMORY_TYPES`)."""
+    (:data:`semial.continual.memory.MEMORY_TYPES`)."""
     buffer_size: Annotated[int, Field(ge=1)] = 64
     """Images a bounded memory (``reservoir``, ``uncertain``) keeps."""
 
     @field_validator("memory")
     @classmethod
     def _known_memory(cls, value: str) -> str:
-        from semial.campaign.memory import MEMORY_TYPES
+        from semial.continual.memory import MEMORY_TYPES
 
         if value not in MEMORY_TYPES:
             raise ValueError(f"unknown memory {value!r}; choose one of {', '.join(MEMORY_TYPES)}")
@@ -174,9 +174,11 @@ def deployment_config(
 def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) -> Path:
     """The buffer after deployment ``index`` (``OUT/memory_NN.npz``, written once): the one
     before it, offered the deployment's last training set."""
-    from semial.campaign.memory import load_buffer, memory_for, save_buffer
-    from semial.campaign.run_folder import RunFolder, read_arrays
+    from semial.campaign.run_folder import RunFolder
     from semial.campaign.seeds import MEMORY_STREAM, seed_stream
+    from semial.continual.memory import memory_for
+    from semial.storage.arrays import read_arrays
+    from semial.storage.buffers import load_buffer, save_buffer
     from semial.training import Sample
 
     path = root / f"memory_{index:02d}.npz"
@@ -194,7 +196,7 @@ def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) ->
     )
     scores = _uncertainty(folder, new) if memory.needs_scores else None
     memory.update(new, seed_stream(sequence.campaign.seed, MEMORY_STREAM, index), scores)
-    save_buffer(path, memory)
+    save_buffer(path, memory.buffer, memory.scores, memory.seen)
     return path
 
 
@@ -334,7 +336,7 @@ def _uncertainty(folder: Path, images: LabelledSet) -> np.ndarray:
 
 
 def _images_in(buffer: Path | None) -> int:
-    from semial.campaign.memory import load_buffer
+    from semial.storage.buffers import load_buffer
 
     return 0 if buffer is None else len(load_buffer(buffer)[0])
 

@@ -1,4 +1,4 @@
-"""Tests of semial.campaign.power: intervals, power and verdicts on cases whose answers are
+"""Tests of semial.analysis.power: intervals, power and verdicts on cases whose answers are
 known by hand or from the t distribution's tables."""
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from semial.campaign.power import (
+from semial.analysis.power import (
     INCONCLUSIVE,
     NOT_REPRODUCED,
     REPRODUCED,
@@ -67,8 +67,8 @@ def test_pooled_spread_weighs_each_group_by_its_degrees_of_freedom():
 
 
 def test_the_report_prints_the_paired_gap_with_its_interval_and_the_seeds_needed():
-    from semial.campaign.findings import EqualImages
-    from semial.campaign.report import _equal_images_table
+    from semial.analysis.findings import EqualImages
+    from semial.analysis.report import _equal_images_table
 
     # the places study's three paired gaps at the final images: [-0.046, +0.042]
     gaps = np.array([-0.018, 0.018, -0.006])

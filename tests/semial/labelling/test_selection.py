@@ -3,7 +3,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from semial.label_selection import (
+from semial.labelling.selection import (
     IGNORE_INDEX,
     LabelSelection,
     human_labels,

@@ -20,9 +20,7 @@ be stored between deployments, and what every later re-training pays for in comp
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -36,9 +34,7 @@ __all__ = [
     "NoMemory",
     "ReservoirReplay",
     "UncertainReplay",
-    "load_buffer",
     "memory_for",
-    "save_buffer",
 ]
 
 
@@ -147,41 +143,3 @@ def memory_for(name: str, size: int) -> Memory:
     if name in ("reservoir", "uncertain"):
         return MEMORY_TYPES[name](buffer=[], size=size)
     return MEMORY_TYPES[name](buffer=[])
-
-
-def save_buffer(path: str | os.PathLike, memory: Memory) -> None:
-    """Write the buffer (images, labels, label sources and scores; depth is not kept) and
-    ``seen`` atomically as one .npz."""
-    from sim3d.files import write_atomic
-
-    if memory.buffer:
-        rgb = np.stack([s.rgb for s in memory.buffer])
-        labels = np.stack([s.labels for s in memory.buffer])
-        source = np.stack([s.source for s in memory.buffer])
-    else:
-        rgb = np.zeros((0, 1, 1, 3), np.uint8)
-        labels = source = np.zeros((0, 1, 1), np.uint8)
-    write_atomic(
-        path,
-        lambda f: np.savez_compressed(
-            f,
-            rgb=rgb,
-            labels=labels,
-            source=source,
-            score=np.asarray(memory.scores, np.float64),
-            seen=np.int64(memory.seen),
-        ),
-    )
-
-
-def load_buffer(path: str | os.PathLike) -> tuple[list[Sample], int, list[float]]:
-    """The buffer's samples, ``seen`` count and scores, as :func:`save_buffer` wrote them
-    (a damaged file is an error naming it)."""
-    from semial.campaign.run_folder import read_arrays
-
-    data = read_arrays(Path(path))
-    samples = [
-        Sample(rgb, labels, source)
-        for rgb, labels, source in zip(data["rgb"], data["labels"], data["source"], strict=True)
-    ]
-    return samples, int(data["seen"]), [float(v) for v in data["score"]]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from semial.campaign.frames import FrameStore, FrameStoreError
+from semial.storage.frames import FrameStore, FrameStoreError
 from sim3d.camera import camera_pose
 from sim3d.errors import UserError
 

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semial.campaign.config import ClickConfig
-from semial.campaign.frames import FrameStore
+from semial.labelling.config import ClickConfig
 from semial.mapping import MapRender, VoxelMap, map_segments, segment_scores
 from semial.metrics import IGNORE_INDEX
+from semial.storage.frames import FrameStore
 from sim3d.camera import Intrinsics
 
 __all__ = ["Answers", "annotate", "answer_segments", "best_views", "click_labels"]

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from semial.campaign.clicks import Answers, annotate, answer_segments, best_views, click_labels
-from semial.campaign.config import ClickConfig, LabellingConfig
-from semial.campaign.labels import human_seconds, training_set
+from semial.labelling.clicks import Answers, annotate, answer_segments, best_views, click_labels
+from semial.labelling.config import ClickConfig, LabellingConfig
+from semial.labelling.training_set import human_seconds, training_set
 from semial.mapping import map_segments
 from semial.metrics import IGNORE_INDEX
 from semial.training import SOURCE_HUMAN, SOURCE_PSEUDO

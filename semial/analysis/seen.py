@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from semial.campaign.config import CampaignConfig
-from semial.campaign.run_folder import read_arrays
-from semial.campaign.strategies import STRATEGY_TYPES
+from semial.labelling.strategies import STRATEGY_TYPES
+from semial.storage.arrays import read_arrays
 from sim3d.scene import Scene, SceneError
 
 __all__ = ["district_raster", "human_footprints", "seen_mask", "seen_shares"]

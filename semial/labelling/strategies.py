@@ -22,20 +22,18 @@ Adding a strategy is one class here (or in a module of its own) with the
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
-from semial.campaign.clicks import Answers, answer_segments, click_labels
-from semial.campaign.frames import FrameStore, StoredFrame
-from semial.label_selection import LabelSelection, human_labels, scaled_alpha
+from semial.labelling.clicks import Answers, answer_segments, click_labels
+from semial.labelling.config import LabelCostConfig, LabellingConfig
+from semial.labelling.selection import LabelSelection, human_labels, scaled_alpha
 from semial.mapping import MapRender, VoxelMap
 from semial.metrics import IGNORE_INDEX
+from semial.storage.frames import FrameStore, StoredFrame
 from semial.training import SOURCE_HUMAN, LabelledSet
 from sim3d.camera import Intrinsics
-
-if TYPE_CHECKING:  # the config's check of labelling.strategy imports this module
-    from semial.campaign.config import LabelCostConfig, LabellingConfig
 
 __all__ = [
     "STRATEGY_TYPES",

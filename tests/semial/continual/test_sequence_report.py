@@ -8,8 +8,8 @@ import tomli_w
 
 from semial.campaign import campaign_preset, with_overrides
 from semial.campaign.run_folder import RunFolderError
-from semial.campaign.sequence import Deployment, SequenceConfig
-from semial.campaign.sequence_report import write_sequence_report
+from semial.continual.sequence import Deployment, SequenceConfig
+from semial.continual.sequence_report import write_sequence_report
 
 
 def make_sequence(root, seed, scores, memory="reservoir", rows=None):

@@ -4,8 +4,8 @@ figures, and the output folder's refusals."""
 import numpy as np
 import pytest
 
+from semial.analysis.report import load_run, write_report
 from semial.campaign import RunFolder, RunFolderError, campaign_preset, with_overrides
-from semial.campaign.report import load_run, write_report
 from semial.campaign.run_folder import METRICS_COLUMNS
 from sim3d.files import OutputError
 

@@ -1,6 +1,6 @@
 """Labelling after a mission: who labels which pixels of which collected images.
 
-Strategies (as the reference; each a class in :mod:`semial.campaign.strategies`):
+Strategies (as the reference; each a class in :mod:`semial.labelling.strategies`):
 
 * ``full``: dense human labels on every waypoint image; nothing else is trained on;
 * ``semi``: sparse human labels (region impurity, alpha scaled with the image area) on the
@@ -8,7 +8,7 @@ Strategies (as the reference; each a class in :mod:`semial.campaign.strategies`)
   (stream) images (``pseudo_images = "all"``: on the waypoint images too);
 * ``self``: pseudo labels on every collected image, no human label;
 * ``clicks``: human labels rendered from the map's answered segments
-  (:mod:`semial.campaign.clicks`) on every image that sees one, and sparse pseudo labels on
+  (:mod:`semial.labelling.clicks`) on every image that sees one, and sparse pseudo labels on
   the in-between images as ``semi``, drawn among the pixels no answer labels.
 
 The human is simulated by the ground truth stored with each frame. Pseudo labels are
@@ -27,12 +27,12 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from semial.campaign.config import LabellingConfig
-from semial.campaign.frames import FrameStore
-from semial.campaign.strategies import Strategy, strategy_for
-from semial.label_selection import pseudo_labels
+from semial.labelling.config import LabellingConfig
+from semial.labelling.selection import pseudo_labels
+from semial.labelling.strategies import Strategy, strategy_for
 from semial.mapping import VoxelMap
 from semial.metrics import IGNORE_INDEX, confusion_matrix
+from semial.storage.frames import FrameStore
 from semial.training import SOURCE_PSEUDO, LabelledSet, Sample, merge_labels
 from sim3d.camera import Intrinsics
 
