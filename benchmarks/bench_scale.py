@@ -183,7 +183,7 @@ class World:
         out.update({f"{prefix}{k}": v for k, v in self.queries().items()})
         position = np.array(self.waypoints[self.fused - 1], np.float64)
         for name in MAP_PLANNERS:
-            planner = PLANNERS[name]().build(self.ctx)
+            planner = PLANNERS.get(name)().build(self.ctx)
             times = [
                 ms(
                     lambda p=planner, k=k: p.next_leg(

@@ -1883,8 +1883,8 @@ def param_type(p: Any) -> Any:
 def target_cli(env: Env) -> tuple[dict, Callable[..., None]]:
     from click.testing import CliRunner
 
-    from semial.campaign.protocol import CAMPAIGN_PLANNERS
-    from semial.labelling.strategies import strategy_names
+    from semial.labelling.strategies import STRATEGIES
+    from semial.planning import PLANNERS
 
     commands = cli_commands()
     sandbox = env.root / "cli"
@@ -1927,7 +1927,8 @@ def target_cli(env: Env) -> tuple[dict, Callable[..., None]]:
         "ndsm_scale": (0.05, 0.2), "dsm_nodata": (-9999.0, -9999.0),
     }  # fmt: skip
     sane_words = {
-        "planner": sorted(CAMPAIGN_PLANNERS), "strategy": list(strategy_names()), "device": ["cpu"],
+        "planner": sorted(PLANNERS.names()), "strategy": list(STRATEGIES.names()),
+        "device": ["cpu"],
         "mode": ["class", "uncertainty", "counts"], "style": ["source", "target", "winter"],
         "heights": ["auto", "dsm", "ndsm"], "name": ["x", "my scene"],
         "labels_dir": ["5_Labels_all"], "address": ["auto", "127.0.0.1:6379"],

@@ -60,14 +60,13 @@ import torch
 from semial.analysis.findings import RETRAINING_NOISE, sample_std
 from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
-from semial.campaign.protocol import nearest_corner
 from semial.campaign.seeds import HOLDOUT_STREAM
 from semial.campaign.world import World, nadir_views
 from semial.cli.common import parse_sets
 from semial.labelling.validation import split_held_out, validation_cost
 from semial.model import load_checkpoint
 from semial.model.device import resolve_precision
-from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower
+from semial.planning.coverage import CoverageConfig, lane_positions, lawnmower, nearest_corner
 from semial.pretrain import render_labelled_set
 from semial.provenance import git_state
 from semial.training import train

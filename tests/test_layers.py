@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS = (
     "sim3d",
+    "semial.registry",
     "semial.config_io",
     "semial.provenance",
     "semial.metrics",
@@ -40,6 +41,7 @@ SUBLAYERS = {
         "clicks",
         "strategies",
         "training_set",
+        "conformance",
     ),
     "semial.campaign": (
         "seeds",

@@ -55,6 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from semial.planning import PLANNERS
+
 __all__ = [
     "Curves",
     "EffortToReach",
@@ -70,8 +72,6 @@ __all__ = [
     "miou_at_images",
     "sample_std",
 ]
-
-MAP_BASED = ("local", "frontier", "optimisation", "sampling")
 
 RULES_SET = "2026-12-23"
 """When the verdict rules below were last changed (before the runs they judge)."""
@@ -175,7 +175,7 @@ def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.nda
     cov_final = float(coverage.human_images[:, -1].mean())
     parts, best, best_upper, all_reached = [], np.inf, np.inf, False
     for name, images in needed.items():
-        if name.split(" / ")[0] not in MAP_BASED:
+        if not PLANNERS.get(name.split(" / ")[0]).uses_map:  # map-based planners only
             continue
         ratio = images / cov_images
         reached = int(np.isfinite(images).sum())

@@ -41,7 +41,7 @@ from semial.analysis.power import paired_interval, seeds_needed
 from semial.analysis.seen import district_raster, human_footprints, seen_shares
 from semial.campaign.config import CampaignConfig
 from semial.campaign.run_folder import RunFolder, RunFolderError
-from semial.labelling.strategies import STRATEGY_TYPES
+from semial.labelling.strategies import STRATEGIES
 from semial.storage.arrays import read_arrays
 from sim3d.files import check_output_folder, new_folder, replace_folder, write_atomic
 
@@ -321,7 +321,7 @@ def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
         first = members[0].config
         last = len(t["miou"])
         stored = (r.root / "paths" / f"mission_{last - 1:02d}.npz" for r in members)
-        if not STRATEGY_TYPES[first.labelling.strategy].labels_waypoints or not all(
+        if not STRATEGIES.get(first.labelling.strategy).labels_waypoints or not all(
             p.is_file() for p in stored
         ):  # no human waypoint images, or runs written without their paths
             continue

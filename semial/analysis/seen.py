@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from semial.campaign.config import CampaignConfig
-from semial.labelling.strategies import STRATEGY_TYPES
+from semial.labelling.strategies import STRATEGIES
 from semial.storage.arrays import read_arrays
 from sim3d.scene import Scene, SceneError
 
@@ -36,7 +36,7 @@ def human_footprints(root: Path, config: CampaignConfig, missions: int) -> np.nd
     of the run folder ``root``: (n, 4) float rows of (mission, x, y, half side), metres in
     scene coordinates (x east, y north). Empty (0, 4) for a strategy that labels no
     waypoint image (``self``) or a run with no stored paths."""
-    if not STRATEGY_TYPES[config.labelling.strategy].labels_waypoints:
+    if not STRATEGIES.get(config.labelling.strategy).labels_waypoints:
         return np.zeros((0, 4))
     tan_half = math.tan(math.radians(config.mission.fov_deg) / 2)
     rows = []

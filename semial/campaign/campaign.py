@@ -60,7 +60,7 @@ from semial.mapping.threads import torch_threads
 from semial.metrics import IGNORE_INDEX, score
 from semial.model import ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, device_info, native_bfloat16, resolve_device
-from semial.planning import PlanningContext, UnknownPrior
+from semial.planning import MissionSetup, PlanningContext, UnknownPrior
 from semial.pretrain import random_poses, render_labelled_set
 from semial.provenance import provenance
 from semial.storage.arrays import read_arrays
@@ -137,15 +137,8 @@ def _planner(config: CampaignConfig, mission: int, world: World, ctx: PlanningCo
     """Mission ``mission``'s planner, built on ``ctx`` (the world's, with the planners'
     prior knowledge; the map reaches the planner with each step's context)."""
     m = config.mission
-    return mission_planner(
-        config.planner,
-        config.planner_options,
-        mission,
-        world.start,
-        world.area.size_m,
-        m.altitude_m,
-        m.altitude_choice,
-    ).build(ctx)
+    setup = MissionSetup(mission, world.start, world.area.size_m, m.altitude_m, m.altitude_choice)
+    return mission_planner(config.planner, config.planner_options, setup).build(ctx)
 
 
 def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
@@ -556,7 +549,7 @@ class _Campaign:
         row = {
             "mission": m,
             "planner": config.planner,
-            "strategy": self.strategy.name,
+            "strategy": config.labelling.strategy,  # the name the config resolves
             "seed": config.seed,
             "human_images": human_images,
             "human_pixels": human_pixels,

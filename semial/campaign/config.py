@@ -26,10 +26,11 @@ from pydantic.dataclasses import dataclass
 
 from semial.config_io import STRICT, ConfigError, from_plain, to_plain
 from semial.labelling.config import ClickConfig, LabelCostConfig, LabellingConfig
-from semial.labelling.strategies import strategy_names
+from semial.labelling.strategies import STRATEGIES
 from semial.mapping import VoxelMapConfig
 from semial.planning.paths import PathPlannerConfig
 from semial.pretrain import PretrainConfig
+from semial.registry import PluginError
 from sim3d.flight import FlightConfig
 
 __all__ = [
@@ -206,9 +207,9 @@ class CampaignConfig:
     scene: Annotated[str, Field(min_length=1)] = "default"
     """Scene folder or recipe name (``default`` is the embedded target-style town)."""
     planner: str = "frontier"
-    """Planner name: one of ``semial.planning.PLANNERS``, or ``coverage_rotating`` (the
-    lawnmower that changes its start corner and lane direction every mission); see
-    :mod:`semial.campaign.protocol`."""
+    """Planner name: one of ``semial.planning.PLANNERS`` (``semial list planners``), or one
+    of your own as ``"module:Class"`` (docs/how-to/extend.md); how each is set up per
+    mission: :mod:`semial.campaign.protocol`."""
     planner_options: dict[str, Any] = field(default_factory=dict)
     """Fields of the planner's config to change from its defaults."""
     missions: Annotated[int, Field(ge=1)] = 4
@@ -259,21 +260,19 @@ class CampaignConfig:
     """How collision-free legs are planned (OMPL planner, work limits)."""
 
     def __post_init__(self) -> None:
-        # Registries are imported here, not at module level: they pull in heavy libraries.
-        from semial.campaign.protocol import CAMPAIGN_PLANNERS
-        from semial.planning import planner_config
+        # Planners are imported here, not at module level: they pull in heavy libraries.
+        from semial.campaign.protocol import mission_planner
+        from semial.planning import PLANNERS, MissionSetup
         from semial.training.presets import MODEL_PRESETS
 
-        if self.planner not in CAMPAIGN_PLANNERS:
-            raise ConfigError(
-                f"planner: unknown planner {self.planner!r}; known planners: "
-                f"{', '.join(sorted(CAMPAIGN_PLANNERS))}"
-            )
-        if self.labelling.strategy not in strategy_names():
-            raise ConfigError(
-                f"labelling.strategy: unknown strategy {self.labelling.strategy!r}; "
-                f"choose one of {', '.join(strategy_names())}"
-            )
+        for key, registry, name in (
+            ("planner", PLANNERS, self.planner),
+            ("labelling.strategy", STRATEGIES, self.labelling.strategy),
+        ):
+            try:
+                registry.get(name)
+            except PluginError as err:
+                raise ConfigError(f"{key}: {err}") from None
         if self.model not in MODEL_PRESETS:
             raise ConfigError(
                 f"model: unknown model preset {self.model!r}; known: "
@@ -289,19 +288,12 @@ class CampaignConfig:
                     f"{key}: {value} m lies outside the flight limits {lo} .. {hi} m "
                     "(flight.min_altitude_m, flight.max_altitude_m)"
                 )
-        planner_config(CAMPAIGN_PLANNERS[self.planner], **self.planner_options)
-        # The protocol's hook, tried now: a planner without it fails here, not mid-campaign.
-        from semial.campaign.protocol import mission_planner
-
-        mission_planner(
-            self.planner,
-            self.planner_options,
-            0,
-            np.zeros(3),
-            (100.0, 100.0),
-            self.mission.altitude_m,
-            self.mission.altitude_choice,
+        # The planner's options and its per-mission hook, tried now: a bad option or a
+        # planner without the hook fails here, not mid-campaign.
+        setup = MissionSetup(
+            0, np.zeros(3), (100.0, 100.0), self.mission.altitude_m, self.mission.altitude_choice
         )
+        mission_planner(self.planner, self.planner_options, setup)
 
     def to_dict(self) -> dict:
         return to_plain(self)

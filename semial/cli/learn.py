@@ -191,11 +191,10 @@ def list_(
         from semial.planning import PLANNERS
 
         rows = {name: _first_line(cls.__doc__) for name, cls in PLANNERS.items()}
-        rows["coverage_rotating"] = "the lawnmower that changes its start corner every mission"
     elif what == "strategies":
-        from semial.labelling.strategies import STRATEGY_TYPES
+        from semial.labelling.strategies import STRATEGIES
 
-        rows = {name: cls.description for name, cls in STRATEGY_TYPES.items()}
+        rows = {name: cls.description for name, cls in STRATEGIES.items()}
     elif what == "scenes":
         from sim3d.recipes import SCENES_DIR, available_recipes, load_recipe
 

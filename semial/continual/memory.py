@@ -1,6 +1,6 @@
 """Memory strategies of a deployment sequence: which earlier images, with their human and
 pseudo labels, a robot keeps and replays in the re-trainings of later deployments (issue
-31). Each is a small class; ``MEMORY_TYPES`` names them.
+31). Each is a small class, registered by name in ``MEMORIES``.
 
 After each deployment the strategy updates the buffer from the deployment's last training
 set (every image it was trained on, with the labels it was trained with); the next
@@ -25,10 +25,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from semial.registry import Registry
 from semial.training import LabelledSet, Sample
 
 __all__ = [
-    "MEMORY_TYPES",
+    "MEMORIES",
     "FullReplay",
     "Memory",
     "NoMemory",
@@ -50,6 +51,9 @@ class Memory:
     seen: int = 0
     scores: list[float] = field(default_factory=list)
     """Per buffered image, its uncertainty when it was offered (NaN: not scored)."""
+    size: int = 0
+    """The most images a bounded memory keeps (the sequence's ``buffer_size``; an unbounded
+    one, ``none`` or ``full``, ignores it)."""
 
     def update(
         self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
@@ -63,10 +67,16 @@ class Memory:
         self.scores.append(score)
 
 
+MEMORIES: Registry[Memory] = Registry("memory", "semial.memories", base=Memory)
+"""Memory strategies by name (:mod:`semial.registry`: ``"module:Class"`` names and the
+``semial.memories`` entry points work too)."""
+
+
 def _scores_of(new: LabelledSet, scores: np.ndarray | None) -> np.ndarray:
     return np.full(len(new), np.nan) if scores is None else np.asarray(scores, float)
 
 
+@MEMORIES.register
 class NoMemory(Memory):
     name = "none"
 
@@ -76,6 +86,7 @@ class NoMemory(Memory):
         self.seen += len(new)
 
 
+@MEMORIES.register
 class FullReplay(Memory):
     name = "full"
 
@@ -87,6 +98,7 @@ class FullReplay(Memory):
         self.seen += len(new)
 
 
+@MEMORIES.register
 @dataclass
 class ReservoirReplay(Memory):
     """A uniform sample of ``size`` images of all seen so far: the i-th image offered
@@ -109,6 +121,7 @@ class ReservoirReplay(Memory):
             self.seen += 1
 
 
+@MEMORIES.register
 @dataclass
 class UncertainReplay(Memory):
     """The ``size`` images of the highest uncertainty so far (ties: the earlier image)."""
@@ -130,16 +143,6 @@ class UncertainReplay(Memory):
         self.seen += len(new)
 
 
-MEMORY_TYPES: dict[str, type[Memory]] = {
-    m.name: m for m in (NoMemory, FullReplay, ReservoirReplay, UncertainReplay)
-}
-"""Memory strategies by name."""
-
-
 def memory_for(name: str, size: int) -> Memory:
     """An empty memory of strategy ``name`` (``size``: the bounded buffers' images)."""
-    if name not in MEMORY_TYPES:
-        raise ValueError(f"unknown memory {name!r}; choose one of {', '.join(MEMORY_TYPES)}")
-    if name in ("reservoir", "uncertain"):
-        return MEMORY_TYPES[name](buffer=[], size=size)
-    return MEMORY_TYPES[name](buffer=[])
+    return MEMORIES.get(name)(buffer=[], size=size)

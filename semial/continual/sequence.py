@@ -37,6 +37,7 @@ from pydantic.dataclasses import dataclass as config_dataclass
 
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
 from semial.config_io import STRICT, ConfigError, from_plain, load_toml, to_plain, write_toml_atomic
+from semial.continual.memory import MEMORIES, memory_for
 from semial.continual.transfer import TransferMeasures, transfer_measures
 from semial.training import LabelledSet
 from sim3d.files import FolderLock, check_output_folder, write_atomic
@@ -75,17 +76,14 @@ class SequenceConfig:
     ``scene`` and ``evaluation.scene`` are replaced by each deployment's."""
     memory: str = "none"
     """What is kept of earlier worlds: ``none``, ``full``, ``reservoir`` or ``uncertain``
-    (:data:`semial.continual.memory.MEMORY_TYPES`)."""
+    (:data:`semial.continual.memory.MEMORIES`, or your own as ``module:Class``)."""
     buffer_size: Annotated[int, Field(ge=1)] = 64
     """Images a bounded memory (``reservoir``, ``uncertain``) keeps."""
 
     @field_validator("memory")
     @classmethod
     def _known_memory(cls, value: str) -> str:
-        from semial.continual.memory import MEMORY_TYPES
-
-        if value not in MEMORY_TYPES:
-            raise ValueError(f"unknown memory {value!r}; choose one of {', '.join(MEMORY_TYPES)}")
+        MEMORIES.get(value)  # refused here, with the known names, when it is unknown
         return value
 
     def to_dict(self) -> dict:
@@ -176,7 +174,6 @@ def _remember(sequence: SequenceConfig, root: Path, index: int, folder: Path) ->
     before it, offered the deployment's last training set."""
     from semial.campaign.run_folder import RunFolder
     from semial.campaign.seeds import MEMORY_STREAM, seed_stream
-    from semial.continual.memory import memory_for
     from semial.storage.arrays import read_arrays
     from semial.storage.buffers import load_buffer, save_buffer
     from semial.training import Sample

@@ -15,9 +15,9 @@ A strategy decides, after each mission:
 * and before the first mission whether the model warms up on a few dense in-domain images
   (:attr:`Strategy.warms_up`, ``self``).
 
-Adding a strategy is one class here (or in a module of its own) with the
-:func:`register_strategy` decorator; ``labelling.strategy`` accepts every registered name
-(docs/how-to/extend.md).
+Adding a strategy is one class in a module of its own, named in a config as
+``"module:Class"`` or declared as a ``semial.strategies`` entry point; semial's own are
+registered with :func:`register_strategy` (:mod:`semial.registry`, docs/how-to/extend.md).
 """
 
 from __future__ import annotations
@@ -31,12 +31,13 @@ from semial.labelling.config import LabelCostConfig, LabellingConfig
 from semial.labelling.selection import LabelSelection, human_labels, scaled_alpha
 from semial.mapping import MapRender, VoxelMap
 from semial.metrics import IGNORE_INDEX
+from semial.registry import Registry
 from semial.storage.frames import FrameStore, StoredFrame
 from semial.training import SOURCE_HUMAN, LabelledSet
 from sim3d.camera import Intrinsics
 
 __all__ = [
-    "STRATEGY_TYPES",
+    "STRATEGIES",
     "Clicks",
     "Full",
     "Self",
@@ -44,7 +45,6 @@ __all__ = [
     "Strategy",
     "register_strategy",
     "strategy_for",
-    "strategy_names",
 ]
 
 
@@ -113,25 +113,17 @@ class Strategy:
         return cost.seconds(0, pixels, 0)
 
 
-STRATEGY_TYPES: dict[str, type[Strategy]] = {}
-"""Strategy name -> class; :func:`register_strategy` adds to it."""
+STRATEGIES: Registry[Strategy] = Registry("strategy", "semial.strategies", base=Strategy)
+"""Strategies by name (:mod:`semial.registry`: ``"module:Class"`` names and the
+``semial.strategies`` entry points work too)."""
 
-
-def register_strategy(cls: type[Strategy]) -> type[Strategy]:
-    """Class decorator: make ``cls`` selectable as ``labelling.strategy = cls.name``."""
-    if not cls.name or cls.name in STRATEGY_TYPES:
-        raise ValueError(f"a strategy needs a new, non-empty name; got {cls.name!r}")
-    STRATEGY_TYPES[cls.name] = cls
-    return cls
+register_strategy = STRATEGIES.register
+"""Class decorator: make ``cls`` selectable as ``labelling.strategy = cls.name``."""
 
 
 def strategy_for(config: LabellingConfig) -> Strategy:
     """The strategy object of ``config.strategy``."""
-    try:
-        return STRATEGY_TYPES[config.strategy](config)
-    except KeyError:
-        known = ", ".join(STRATEGY_TYPES)
-        raise ValueError(f"unknown strategy {config.strategy!r}; known: {known}") from None
+    return STRATEGIES.get(config.strategy)(config)
 
 
 @register_strategy
@@ -203,8 +195,3 @@ class Clicks(Strategy):
 
     def seconds(self, cost, images, pixels, clicks):
         return cost.seconds(0, 0, clicks)  # the pixels its answers label come free
-
-
-def strategy_names() -> tuple[str, ...]:
-    """The registered strategies' names, in registration order."""
-    return tuple(STRATEGY_TYPES)

@@ -1,23 +1,29 @@
 """Planners: where the UAV flies next, and collision-free legs between waypoints.
 
-``PLANNERS`` maps a planner's name to its config class; configs are saved as plain data
-and loaded back through it (``planner_config(name, **fields)``). To add a planner, write
-``semial/planning/<name>.py`` with a ``<Name>Config`` (frozen dataclass with ``name``,
-``uses_map`` and ``build(ctx)``) and a planner obeying :class:`~semial.planning.base.Planner`,
-then add it to the table below: the conformance tests pick it up from there.
+``PLANNERS`` (a :class:`semial.registry.Registry`) maps a planner's name to its config
+class; configs are saved as plain data and loaded back through it
+(``planner_config(name, **fields)``). A planner is a config (a frozen dataclass subclassing
+:class:`~semial.planning.base.PlannerConfig`: ``name``, ``uses_map``, ``build(ctx)``,
+``with_altitude``, optionally ``for_mission``) and a planner obeying
+:class:`~semial.planning.base.Planner`. semial's own register with ``@register_planner``;
+one of your own is named ``"module:Class"`` or declared as a ``semial.planners`` entry point
+(docs/how-to/extend.md), and the conformance tests run over every registered one.
 """
 
 from __future__ import annotations
 
 from semial.config_io import ConfigError, from_plain, to_plain
 from semial.planning.base import (
+    PLANNERS,
+    MissionSetup,
     Planner,
     PlannerConfig,
     PlanningContext,
     StartError,
     check_start,
+    register_planner,
 )
-from semial.planning.coverage import CoverageConfig, CoveragePlanner
+from semial.planning.coverage import CoverageConfig, CoveragePlanner, RotatingCoverageConfig
 from semial.planning.frontier import FrontierConfig, FrontierPlanner
 from semial.planning.information import InformationConfig, InformationModel
 from semial.planning.local import LocalConfig, LocalPlanner
@@ -31,6 +37,7 @@ from semial.planning.paths import (
 )
 from semial.planning.prior import UnknownPrior
 from semial.planning.sampling import SamplingConfig, SamplingPlanner
+from semial.registry import PluginError
 
 __all__ = [
     "CoverageConfig",
@@ -43,6 +50,7 @@ __all__ = [
     "LegPlanner",
     "LocalConfig",
     "LocalPlanner",
+    "MissionSetup",
     "NoPathError",
     "OptimisationConfig",
     "OptimisationPlanner",
@@ -52,22 +60,15 @@ __all__ = [
     "Planner",
     "PlannerConfig",
     "PlanningContext",
+    "RotatingCoverageConfig",
     "SamplingConfig",
     "SamplingPlanner",
     "StartError",
     "UnknownPrior",
     "check_start",
     "planner_config",
+    "register_planner",
 ]
-
-PLANNERS: dict[str, type] = {
-    "coverage": CoverageConfig,
-    "local": LocalConfig,
-    "frontier": FrontierConfig,
-    "optimisation": OptimisationConfig,
-    "sampling": SamplingConfig,
-}
-"""Planner name -> config class."""
 
 
 def planner_config(name: str, /, **overrides: object) -> PlannerConfig:
@@ -75,11 +76,9 @@ def planner_config(name: str, /, **overrides: object) -> PlannerConfig:
     ``overrides`` (plain data, as in a TOML file); values are checked strictly
     (:func:`semial.config_io.from_plain`) and problems named as ``planner_options.KEY``."""
     try:
-        cls = PLANNERS[name]
-    except KeyError:
-        raise ConfigError(
-            f"unknown planner {name!r}; known planners are {', '.join(sorted(PLANNERS))}"
-        ) from None
+        cls = PLANNERS.get(name)
+    except PluginError as err:
+        raise ConfigError(str(err)) from None
     plain = {k: to_plain(v) for k, v in overrides.items()}
     try:
         return from_plain(cls, plain, "planner_options")

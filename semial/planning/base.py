@@ -30,12 +30,15 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from semial.planning.paths import Leg, LegPlanner, PathPlannerConfig, PathPlanningError
+from semial.registry import Registry
 from sim3d.camera import Intrinsics
 from sim3d.errors import UserError
 from sim3d.flight import FlightConfig, FlightModel
 from sim3d.scene import Scene
 
 __all__ = [
+    "PLANNERS",
+    "MissionSetup",
     "Planner",
     "PlannerConfig",
     "PlanningContext",
@@ -44,6 +47,7 @@ __all__ = [
     "check_at_least",
     "check_positive",
     "check_start",
+    "register_planner",
 ]
 
 
@@ -120,21 +124,59 @@ class Planner(Protocol):
         ...
 
 
-class PlannerConfig(Protocol):
-    """A frozen dataclass config that builds a planner for one mission."""
+@dataclass(frozen=True)
+class MissionSetup:
+    """What a campaign's protocol fixes for one mission, handed to
+    :meth:`PlannerConfig.for_mission`."""
 
-    name: ClassVar[str]
-    """The planner's name in ``semial.planning.PLANNERS``."""
-    uses_map: ClassVar[bool]
+    mission: int
+    """Index of the mission in its campaign, from 0."""
+    start: np.ndarray
+    """(3,) start position, metres."""
+    size_m: tuple[float, float]
+    """Extent of the flown area (x, y), metres."""
+    altitude_m: float
+    """The mission altitude above the datum, metres."""
+    altitude_choice: bool
+    """Whether the planner may choose its altitude (False: it holds ``altitude_m``)."""
+
+
+class PlannerConfig:
+    """The base of planner configs: a frozen dataclass that builds a planner for one
+    mission. Subclasses set ``name`` and ``uses_map``, implement :meth:`build` and
+    :meth:`with_altitude`, and may override :meth:`for_mission`."""
+
+    name: ClassVar[str] = ""
+    """The planner's name in :data:`PLANNERS`."""
+    uses_map: ClassVar[bool] = False
     """Whether the planner reads ``ctx.map`` (the mission loop must then fuse frames)."""
 
-    def build(self, ctx: PlanningContext) -> Planner: ...
+    def build(self, ctx: PlanningContext) -> Planner:
+        raise NotImplementedError
 
     @classmethod
     def with_altitude(cls, altitude_m: float) -> dict:
         """Config options (plain data) that make the planner fly at ``altitude_m`` metres
-        only; campaigns use it to hold every planner at the mission altitude."""
-        ...
+        only."""
+        raise NotImplementedError
+
+    @classmethod
+    def for_mission(cls, setup: MissionSetup) -> dict:
+        """The options (plain data) the campaign's protocol sets for mission
+        ``setup.mission`` (a run's own ``planner_options`` win over them): by default the
+        mission altitude, unless the planner may choose its own. A planner with a
+        per-mission schedule (the reference lawnmower) overrides this."""
+        return {} if setup.altitude_choice else cls.with_altitude(setup.altitude_m)
+
+
+PLANNERS: Registry[PlannerConfig] = Registry(
+    "planner", "semial.planners", base=PlannerConfig, needs=("build", "uses_map")
+)
+"""Planner name -> config class (:mod:`semial.registry`: ``"module:Class"`` names and the
+``semial.planners`` entry points work too)."""
+
+register_planner = PLANNERS.register
+"""Class decorator: make a planner config selectable as ``planner = cls.name``."""
 
 
 def check_start(ctx: PlanningContext, position: np.ndarray) -> np.ndarray:

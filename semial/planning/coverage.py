@@ -18,13 +18,21 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from semial.planning.base import PlanningContext
+from semial.planning.base import (
+    MissionSetup,
+    PlannerConfig,
+    PlanningContext,
+    register_planner,
+)
 from semial.planning.paths import Leg, NoPathError, PathPlanningError
 from sim3d.camera import footprint_size
 
 __all__ = [
+    "REFERENCE_SPACINGS_M",
     "CoverageConfig",
     "CoveragePlanner",
+    "RotatingCoverageConfig",
+    "nearest_corner",
     "coverage_waypoints",
     "fixed_spacing",
     "lane_positions",
@@ -85,8 +93,9 @@ def lawnmower(
     return np.concatenate(rows)
 
 
+@register_planner
 @dataclass(frozen=True)
-class CoverageConfig:
+class CoverageConfig(PlannerConfig):
     """A lawnmower pattern at a fixed altitude."""
 
     name: ClassVar[str] = "coverage"
@@ -131,6 +140,50 @@ class CoverageConfig:
 
     def build(self, ctx: PlanningContext) -> CoveragePlanner:
         return CoveragePlanner(self, ctx)
+
+    @classmethod
+    def for_mission(cls, setup: MissionSetup) -> dict:
+        """The reference's pre-planned lawnmower: restarted from the corner nearest the
+        start in every mission, lanes and waypoints ``(30, 50, 70)[m % 3]`` metres apart,
+        the lane direction flipping every other mission, at the mission altitude."""
+        m = setup.mission
+        return {
+            "altitude_m": setup.altitude_m,  # always: the lawnmower has one altitude
+            "start_corner": nearest_corner(setup.start[:2], setup.size_m),
+            "spacing_m": REFERENCE_SPACINGS_M[m % len(REFERENCE_SPACINGS_M)],
+            "orientation": ("x", "y")[m % 2],
+        }
+
+
+@register_planner
+@dataclass(frozen=True)
+class RotatingCoverageConfig(CoverageConfig):
+    """The lawnmower that changes its start corner every mission."""
+
+    name: ClassVar[str] = "coverage_rotating"
+
+    @classmethod
+    def for_mission(cls, setup: MissionSetup) -> dict:
+        """The stronger lawnmower semial used before the reference's: its start corner
+        changes every mission and its lane direction every two, with a spacing from the
+        image overlap, so that over four missions it sweeps the whole area."""
+        m = setup.mission
+        return {
+            "altitude_m": setup.altitude_m,
+            "start_corner": ("sw", "ne", "se", "nw")[m % 4],
+            "orientation": ("x", "y")[(m // 2) % 2],
+        }
+
+
+REFERENCE_SPACINGS_M = (30.0, 50.0, 70.0)
+"""The reference lawnmower's lane and waypoint spacing, cycled by mission."""
+
+
+def nearest_corner(xy: np.ndarray, size_m: tuple[float, float]) -> str:
+    """The area corner ("sw", "se", "nw", "ne") nearest to the position ``xy`` (2,) metres."""
+    north = xy[1] > 0.5 * size_m[1]
+    east = xy[0] > 0.5 * size_m[0]
+    return ("n" if north else "s") + ("e" if east else "w")
 
 
 class CoveragePlanner:

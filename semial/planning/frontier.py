@@ -31,7 +31,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext, check_altitudes, check_positive
+from semial.planning.base import (
+    PlannerConfig,
+    PlanningContext,
+    check_altitudes,
+    check_positive,
+    register_planner,
+)
 from semial.planning.information import InformationConfig
 from semial.planning.map_based import InformativePlanner, lift_at_heights
 from semial.planning.paths import PathPlanningError
@@ -150,8 +156,9 @@ class FrontierTiles:
         return front, _cell_centres(lo[:2], self.res, self.per, self.cx, self.cy)
 
 
+@register_planner
 @dataclass(frozen=True)
-class FrontierConfig:
+class FrontierConfig(PlannerConfig):
     """Best-information frontier pose, weighed by travel time."""
 
     name: ClassVar[str] = "frontier"

@@ -29,7 +29,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext, check_at_least
+from semial.planning.base import (
+    PlannerConfig,
+    PlanningContext,
+    check_at_least,
+    register_planner,
+)
 from semial.planning.information import InformationConfig
 from semial.planning.map_based import InformativePlanner, lift_to_floor
 from semial.planning.paths import PathPlanningError
@@ -77,8 +82,9 @@ def clip_to_footprint_inside(
     return out
 
 
+@register_planner
 @dataclass(frozen=True)
-class LocalConfig:
+class LocalConfig(PlannerConfig):
     """Follow the image border of highest information at a fixed altitude."""
 
     name: ClassVar[str] = "local"

@@ -38,10 +38,12 @@ from typing import ClassVar
 import numpy as np
 
 from semial.planning.base import (
+    PlannerConfig,
     PlanningContext,
     check_altitudes,
     check_at_least,
     check_positive,
+    register_planner,
 )
 from semial.planning.information import InformationConfig
 from semial.planning.map_based import (
@@ -67,8 +69,9 @@ class OptimisationResult:
     evaluations: int
 
 
+@register_planner
 @dataclass(frozen=True)
-class OptimisationConfig:
+class OptimisationConfig(PlannerConfig):
     """CMA-ES over a receding horizon of waypoints with a greedy lattice initialisation."""
 
     name: ClassVar[str] = "optimisation"

@@ -41,7 +41,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from semial.planning.base import PlanningContext, check_altitudes, check_positive
+from semial.planning.base import (
+    PlannerConfig,
+    PlanningContext,
+    check_altitudes,
+    check_positive,
+    register_planner,
+)
 from semial.planning.information import InformationConfig
 from semial.planning.map_based import MIN_MOVE_M, InformativePlanner, altitude_levels
 from semial.planning.paths import PathPlanningError
@@ -62,8 +68,9 @@ def motions(step_units: tuple[int, ...]) -> np.ndarray:
     return np.array(out, np.int64)
 
 
+@register_planner
 @dataclass(frozen=True)
-class SamplingConfig:
+class SamplingConfig(PlannerConfig):
     """MCTS with UCT over discrete motions, bounded tree, simulated training counts."""
 
     name: ClassVar[str] = "sampling"

@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 
 from semial.campaign import campaign_preset, with_overrides
-from semial.campaign.protocol import (
+from semial.campaign.protocol import mission_planner, start_position
+from semial.planning import MissionSetup, PlanningContext
+from semial.planning.coverage import (
     REFERENCE_SPACINGS_M,
-    mission_planner,
+    RotatingCoverageConfig,
+    coverage_waypoints,
     nearest_corner,
-    start_position,
 )
-from semial.planning import PlanningContext
-from semial.planning.coverage import coverage_waypoints
 from sim3d.camera import Intrinsics
 from tests.fixtures import make_scene
 
@@ -30,9 +30,8 @@ def test_each_seed_has_its_own_start_the_same_for_every_planner():
 
 
 def plan(planner, mission=0, altitude_choice=False, options=None, start=(30.0, 570.0, 30.0)):
-    return mission_planner(
-        planner, options or {}, mission, np.array(start), SIZE, 30.0, altitude_choice
-    )
+    setup = MissionSetup(mission, np.array(start), SIZE, 30.0, altitude_choice)
+    return mission_planner(planner, options or {}, setup)
 
 
 def test_every_planner_flies_at_the_mission_altitude_unless_altitudes_are_a_choice():
@@ -57,6 +56,7 @@ def test_reference_coverage_restarts_at_the_start_corner_with_cycling_spacing():
 
 def test_rotating_coverage_changes_its_corner_every_mission():
     configs = [plan("coverage_rotating", mission=m) for m in range(4)]
+    assert all(type(c) is RotatingCoverageConfig for c in configs)
     assert [c.start_corner for c in configs] == ["sw", "ne", "se", "nw"]
     assert [c.orientation for c in configs] == ["x", "x", "y", "y"]
     assert {c.spacing_m for c in configs} == {None}
@@ -70,9 +70,8 @@ def test_options_given_by_the_user_win():
 def test_coverage_waypoints_start_in_the_corner_at_the_given_spacing():
     scene = make_scene(h=400, w=400, gsd=0.5)  # 200 m
     ctx = PlanningContext.from_scene(scene, intrinsics=Intrinsics.from_fov(100, 100, 90))
-    config = mission_planner(
-        "coverage", {}, 1, np.array([190.0, 190.0, 30.0]), scene.size_m, 30.0, False
-    )
+    setup = MissionSetup(1, np.array([190.0, 190.0, 30.0]), scene.size_m, 30.0, False)
+    config = mission_planner("coverage", {}, setup)
     wps = coverage_waypoints(config, ctx)
     assert wps[0] == pytest.approx([170.0, 170.0, 30.0])  # the ne corner's image, 30 m in
     steps = np.linalg.norm(np.diff(wps[:, :2], axis=0), axis=1)

@@ -206,7 +206,7 @@ def test_check_planner_refuses_a_bad_start(ctx):
 
 
 def test_planner_config_by_name():
-    assert PLANNERS["coverage"] is CoverageConfig
+    assert PLANNERS.get("coverage") is CoverageConfig
     assert planner_config("coverage") == CoverageConfig()
     assert planner_config("coverage", altitude_m=20.0).altitude_m == 20.0
     assert CoverageConfig.uses_map is False and CoverageConfig.name == "coverage"
@@ -215,7 +215,7 @@ def test_planner_config_by_name():
 
 
 def test_planner_config_errors_list_what_is_known():
-    with pytest.raises(ConfigError, match=r"unknown planner 'mcts'; known planners are coverage"):
+    with pytest.raises(ConfigError, match=r"unknown planner 'mcts'; choose one of coverage"):
         planner_config("mcts")
     with pytest.raises(ConfigError, match=r"key\(s\) height in planner_options.*altitude_m"):
         planner_config("coverage", height=3)

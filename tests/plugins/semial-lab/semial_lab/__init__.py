@@ -1,0 +1,1 @@
+"""Example semial plug-ins (docs/how-to/extend.md)."""
