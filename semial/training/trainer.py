@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -441,6 +441,186 @@ def _freeze(model: ERFNet, blocks: int) -> list[nn.Module]:
     return frozen
 
 
+def _checked_sets(
+    model: ERFNet, train_set: LabelledSet, val_set: LabelledSet | None, config: TrainConfig
+) -> tuple[LabelledSet, LabelledSet | None]:
+    """The training and validation sets at the config's image size, refused with a clear
+    error when nothing is labelled or the depth channel does not match the model."""
+    size = None if config.image_size is None else (config.image_size, config.image_size)
+    train_set = train_set.resized(size)
+    if sum(map(len, train_set.pools())) == 0:
+        raise ValueError("the training set has no labelled pixel; label some images first")
+    expect_depth = model.config.in_channels == 4
+    if train_set.has_depth != expect_depth:
+        raise ValueError(
+            f"the model takes {model.config.in_channels} channels but the training images "
+            f"{'have' if train_set.has_depth else 'lack'} depth"
+        )
+    if val_set is not None:
+        val_set = val_set.resized(size)
+        if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
+            raise ValueError("the validation set has no labelled pixel; pass val_set=None")
+    return train_set, val_set
+
+
+@dataclass
+class _Loop:
+    """The state of one training loop between its epochs: what a progress file keeps."""
+
+    optimizer: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler | None
+    rng: np.random.Generator
+    sampler: MixedBatchSampler
+    stopper: EarlyStopping
+    scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
+    warmup_epochs: int = 0
+    """Epochs of the schedule's rise (``warmup_without_stopping`` counts no patience there)."""
+    drops: int = 0
+    """Plateau schedule: learning-rate drops so far."""
+    best_state: dict | None = None
+    """The weights of the best validation so far."""
+    lrs: list[float] = field(default_factory=list)
+    """The learning rate of every step so far."""
+    history: list[EpochRecord] = field(default_factory=list)
+
+    def snapshot(self, model: ERFNet, key: str, dev: torch.device, seconds: float) -> dict:
+        """Everything :meth:`restore` needs to go on as if never stopped."""
+        return {
+            "fingerprint": key,
+            "model": model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "scaler": None if self.scaler is None else self.scaler.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "sampler": self.sampler.state(),
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state(dev) if dev.type == "cuda" else None,
+            "stopper": [
+                self.stopper.best,
+                self.stopper.best_index,
+                self.stopper.bad,
+                self.stopper.updates,
+            ],
+            "drops": self.drops,
+            "best_state": self.best_state,
+            "lrs": self.lrs,
+            "history": [asdict(record) for record in self.history],
+            "seconds": seconds,
+        }
+
+    def restore(self, model: ERFNet, saved: dict) -> None:
+        """The state :meth:`snapshot` saved (the dropout masks' generators are set inside
+        the seeded context, by :func:`_restore_dropout`)."""
+        model.load_state_dict(saved["model"])
+        self.optimizer.load_state_dict(saved["optimizer"])
+        self.scheduler.load_state_dict(saved["scheduler"])
+        if self.scaler is not None:
+            self.scaler.load_state_dict(saved["scaler"])
+        self.rng.bit_generator.state = saved["rng"]
+        self.sampler.restore(saved["sampler"])
+        s = self.stopper
+        s.best, s.best_index, s.bad, s.updates = saved["stopper"]
+        self.drops, self.best_state, self.lrs = (
+            saved["drops"],
+            saved["best_state"],
+            list(saved["lrs"]),
+        )
+        self.history = [EpochRecord(**record) for record in saved["history"]]
+
+
+def _new_loop(
+    model: ERFNet,
+    pools: tuple[np.ndarray, np.ndarray],
+    config: TrainConfig,
+    epochs: int,
+    steps_per_epoch: int,
+    weight_decay: float,
+) -> _Loop:
+    """Optimizer, schedule, sampler (over ``pools``: the human and pseudo samples'
+    indices) and early stopping of a fresh training."""
+    dev = model_device(model)
+    trained = [p for p in model.parameters() if p.requires_grad]
+    lr = config.lr if config.schedule == "one_cycle" else config.max_lr
+    rng = np.random.default_rng(config.seed)
+    human, pseudo = pools
+    loop = _Loop(
+        optimizer=torch.optim.AdamW(trained, lr=lr, weight_decay=weight_decay),
+        scaler=torch.amp.GradScaler(dev.type) if config.autocast == "float16" else None,
+        rng=rng,
+        sampler=MixedBatchSampler(human, pseudo, config.batch_size, config.human_per_batch, rng),
+        stopper=EarlyStopping(config.patience),
+    )
+    if config.schedule == "one_cycle":
+        loop.scheduler = torch.optim.lr_scheduler.OneCycleLR(
+            loop.optimizer,
+            max_lr=config.max_lr,
+            total_steps=epochs * steps_per_epoch,
+            pct_start=config.pct_start,
+            div_factor=config.max_lr / config.lr,
+            final_div_factor=config.lr / config.final_lr,
+        )
+        loop.warmup_epochs = math.ceil(config.pct_start * epochs)
+    else:
+        start = config.lr / config.max_lr
+
+        def plateau_scale(step: int) -> float:
+            rise = 1.0 if step >= config.warmup_steps else step / config.warmup_steps
+            return (start + (1.0 - start) * rise) * config.plateau_factor**loop.drops
+
+        loop.scheduler = torch.optim.lr_scheduler.LambdaLR(loop.optimizer, plateau_scale)
+        loop.warmup_epochs = math.ceil(config.warmup_steps / steps_per_epoch)
+    return loop
+
+
+def _train_epoch(
+    model: ERFNet,
+    loop: _Loop,
+    train_set: LabelledSet,
+    config: TrainConfig,
+    steps_per_epoch: int,
+    weights: torch.Tensor | None,
+    fmt: torch.memory_format,
+    advance: Callable[[], None],
+) -> float:
+    """One epoch of optimizer steps; its mean loss (a non-finite loss is an error)."""
+    dev = model_device(model)
+    losses: list[torch.Tensor] = []
+    for _ in range(steps_per_epoch):
+        batch = [train_set[int(i)] for i in loop.sampler.next()]
+        if config.augment:
+            batch = [augment(s, loop.rng) for s in batch]
+        loop.lrs.append(loop.optimizer.param_groups[0]["lr"])
+        batch_tensors = collate(batch, dev, fmt)
+        losses.append(
+            train_step(model, loop.optimizer, batch_tensors, config, loop.scaler, weights)
+        )
+        loop.scheduler.step()
+        advance()
+    values = torch.stack(losses).cpu().numpy().astype(np.float64)  # the one sync
+    if not np.isfinite(values).all():
+        i = int(np.flatnonzero(~np.isfinite(values))[0])
+        epoch = len(loop.history)
+        raise FloatingPointError(
+            f"training loss became {values[i]} at step {epoch * steps_per_epoch + i}; "
+            f"lower max_lr (now {config.max_lr}) or check the inputs"
+        )
+    return float(values.mean())
+
+
+def _after_validation(loop: _Loop, config: TrainConfig, epoch: int, validated: bool) -> bool:
+    """Patience and the plateau schedule after epoch ``epoch``; True: training stops."""
+    if config.warmup_without_stopping and epoch + 1 <= loop.warmup_epochs:
+        loop.stopper.bad = 0  # epochs without improvement count from the peak on
+    if validated and loop.stopper.stop:
+        if config.schedule == "one_cycle" or loop.drops == config.plateau_drops:
+            return True
+        loop.drops += 1  # the next plateau at a tenth of the rate (plateau_factor)
+        for group in loop.optimizer.param_groups:
+            group["lr"] *= config.plateau_factor
+        loop.stopper.bad = 0
+    return False
+
+
 def train(
     model: ERFNet,
     train_set: LabelledSet,
@@ -474,29 +654,15 @@ def train(
     """
     t_start = time.perf_counter()
     dev = model_device(model)
-    size = None if config.image_size is None else (config.image_size, config.image_size)
-    train_set = train_set.resized(size)
-    human, pseudo = train_set.pools()
-    n_images = len(human) + len(pseudo)
-    if n_images == 0:
-        raise ValueError("the training set has no labelled pixel; label some images first")
-    expect_depth = model.config.in_channels == 4
-    if train_set.has_depth != expect_depth:
-        raise ValueError(
-            f"the model takes {model.config.in_channels} channels but the training images "
-            f"{'have' if train_set.has_depth else 'lack'} depth"
-        )
-    if val_set is not None:
-        val_set = val_set.resized(size)
-        if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
-            raise ValueError("the validation set has no labelled pixel; pass val_set=None")
+    train_set, val_set = _checked_sets(model, train_set, val_set, config)
+    pools = train_set.pools()
+    n_images = sum(map(len, pools))
     key = fingerprint(model, train_set, val_set, config.to_dict()) if progress_file else ""
     fmt = memory_format(model, config.channels_last)
     val_batches = None
     if val_set is not None:
         val_batches = evaluation_batches(val_set, dev, config.batch_size, fmt)
     frozen = _freeze(model, config.frozen_blocks)
-    trained = [p for p in model.parameters() if p.requires_grad]
 
     epochs, steps_per_epoch = config.plan(n_images)
     total_steps = epochs * steps_per_epoch
@@ -505,51 +671,15 @@ def train(
         if config.weight_decay is not None
         else (1.0 - model.config.dropout) / (2.0 * n_images)
     )
-    drops = 0  # plateau: learning-rate drops so far
-    if config.schedule == "one_cycle":
-        optimizer = torch.optim.AdamW(trained, lr=config.lr, weight_decay=weight_decay)
-        scheduler = torch.optim.lr_scheduler.OneCycleLR(
-            optimizer,
-            max_lr=config.max_lr,
-            total_steps=total_steps,
-            pct_start=config.pct_start,
-            div_factor=config.max_lr / config.lr,
-            final_div_factor=config.lr / config.final_lr,
-        )
-        warmup_epochs = math.ceil(config.pct_start * epochs)
-    else:
-        optimizer = torch.optim.AdamW(trained, lr=config.max_lr, weight_decay=weight_decay)
-        start = config.lr / config.max_lr
-
-        def plateau_scale(step: int) -> float:
-            rise = 1.0 if step >= config.warmup_steps else step / config.warmup_steps
-            return (start + (1.0 - start) * rise) * config.plateau_factor**drops
-
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, plateau_scale)
-        warmup_epochs = math.ceil(config.warmup_steps / steps_per_epoch)
-    scaler = torch.amp.GradScaler(dev.type) if config.autocast == "float16" else None
-    rng = np.random.default_rng(config.seed)
-    sampler = MixedBatchSampler(human, pseudo, config.batch_size, config.human_per_batch, rng)
-    stopper = EarlyStopping(config.patience)
+    loop = _new_loop(model, pools, config, epochs, steps_per_epoch, weight_decay)
     per_class = class_weights(train_set, model.num_classes, config.class_weighting)
     weights = None if per_class is None else torch.from_numpy(per_class).to(dev)
-    best_state = None
-    lrs: list[float] = []
-    history: list[EpochRecord] = []
     saved = load_progress(progress_file, key, dev) if progress_file else None
-    first_epoch, resumed_steps, resumed_seconds = 0, 0, 0.0
+    resumed_seconds = 0.0
     if saved is not None:
-        model.load_state_dict(saved["model"])
-        optimizer.load_state_dict(saved["optimizer"])
-        scheduler.load_state_dict(saved["scheduler"])
-        if scaler is not None:
-            scaler.load_state_dict(saved["scaler"])
-        rng.bit_generator.state = saved["rng"]
-        sampler.restore(saved["sampler"])
-        stopper.best, stopper.best_index, stopper.bad, stopper.updates = saved["stopper"]
-        drops, best_state, lrs = saved["drops"], saved["best_state"], list(saved["lrs"])
-        history = [EpochRecord(**record) for record in saved["history"]]
-        first_epoch, resumed_steps, resumed_seconds = len(history), len(lrs), saved["seconds"]
+        loop.restore(model, saved)
+        resumed_seconds = saved["seconds"]
+    resumed_steps = len(loop.lrs)
     last_save = time.perf_counter()
 
     columns = (
@@ -565,91 +695,57 @@ def train(
             if dev.type == "cuda":
                 torch.cuda.set_rng_state(saved["cuda_rng"].cpu(), dev)
         task = bar.add_task("training", total=total_steps, completed=resumed_steps)
-        for epoch in range(first_epoch, epochs):
+        for epoch in range(len(loop.history), epochs):
             model.train()
             for module in frozen:
                 module.eval()
-            losses: list[torch.Tensor] = []
-            for _ in range(steps_per_epoch):
-                batch = [train_set[int(i)] for i in sampler.next()]
-                if config.augment:
-                    batch = [augment(s, rng) for s in batch]
-                lrs.append(optimizer.param_groups[0]["lr"])
-                losses.append(
-                    train_step(model, optimizer, collate(batch, dev, fmt), config, scaler, weights)
-                )
-                scheduler.step()
-                bar.advance(task)
-            values = torch.stack(losses).cpu().numpy().astype(np.float64)  # the one sync
-            if not np.isfinite(values).all():
-                i = int(np.flatnonzero(~np.isfinite(values))[0])
-                raise FloatingPointError(
-                    f"training loss became {values[i]} at step {epoch * steps_per_epoch + i}; "
-                    f"lower max_lr (now {config.max_lr}) or check the inputs"
-                )
-            mean_loss = float(values.mean())
+            mean_loss = _train_epoch(
+                model,
+                loop,
+                train_set,
+                config,
+                steps_per_epoch,
+                weights,
+                fmt,
+                lambda: bar.advance(task),
+            )
             miou = float("nan")
             if val_set is not None:
                 conf = evaluate(
                     model, val_batches, autocast=config.autocast, channels_last=config.channels_last
                 )
                 miou = mean_iou(conf)
-                if stopper.update(miou):
-                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-            history.append(EpochRecord(epoch, mean_loss, miou, lrs[-1]))
+                if loop.stopper.update(miou):
+                    loop.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            loop.history.append(EpochRecord(epoch, mean_loss, miou, loop.lrs[-1]))
             if on_epoch is not None:
-                on_epoch(history[-1], total_steps)
+                on_epoch(loop.history[-1], total_steps)
             text = f"epoch {epoch + 1} loss {mean_loss:.3f} val mIoU {miou:.3f}"
             bar.update(task, description=text)
-            if config.warmup_without_stopping and epoch + 1 <= warmup_epochs:
-                stopper.bad = 0  # epochs without improvement count from the peak on
-            if val_set is not None and stopper.stop:
-                if config.schedule == "one_cycle" or drops == config.plateau_drops:
-                    break
-                drops += 1  # the next plateau at a tenth of the rate (plateau_factor)
-                for group in optimizer.param_groups:
-                    group["lr"] *= config.plateau_factor
-                stopper.bad = 0
+            if _after_validation(loop, config, epoch, val_set is not None):
+                break
             if progress_file and time.perf_counter() - last_save >= save_every_s:
-                save_progress(
-                    progress_file,
-                    {
-                        "fingerprint": key,
-                        "model": model.state_dict(),
-                        "optimizer": optimizer.state_dict(),
-                        "scheduler": scheduler.state_dict(),
-                        "scaler": None if scaler is None else scaler.state_dict(),
-                        "rng": rng.bit_generator.state,
-                        "sampler": sampler.state(),
-                        "torch_rng": torch.get_rng_state(),
-                        "cuda_rng": torch.cuda.get_rng_state(dev) if dev.type == "cuda" else None,
-                        "stopper": [stopper.best, stopper.best_index, stopper.bad, stopper.updates],
-                        "drops": drops,
-                        "best_state": best_state,
-                        "lrs": lrs,
-                        "history": [asdict(record) for record in history],
-                        "seconds": resumed_seconds + time.perf_counter() - t_start,
-                    },
-                )
+                seconds = resumed_seconds + time.perf_counter() - t_start
+                save_progress(progress_file, loop.snapshot(model, key, dev, seconds))
                 last_save = time.perf_counter()
     if progress_file:
         progress_file.unlink(missing_ok=True)
     model.eval()
     for module in frozen:
         module.requires_grad_(True)
-    if best_state is not None:
-        model.load_state_dict(best_state)
-    has_best = val_set is not None and best_state is not None
+    if loop.best_state is not None:
+        model.load_state_dict(loop.best_state)
+    has_best = val_set is not None and loop.best_state is not None
     return TrainResult(
-        best_epoch=stopper.best_index if has_best else len(history) - 1,
-        best_val_miou=stopper.best if has_best else float("nan"),
-        epochs_run=len(history),
-        steps=len(lrs),
+        best_epoch=loop.stopper.best_index if has_best else len(loop.history) - 1,
+        best_val_miou=loop.stopper.best if has_best else float("nan"),
+        epochs_run=len(loop.history),
+        steps=len(loop.lrs),
         total_steps=total_steps,
-        stopped_early=len(history) < epochs,
+        stopped_early=len(loop.history) < epochs,
         weight_decay=weight_decay,
-        lrs=tuple(lrs),
-        history=tuple(history),
+        lrs=tuple(loop.lrs),
+        history=tuple(loop.history),
         resumed_steps=resumed_steps,
         resumed_seconds=resumed_seconds,
     )
