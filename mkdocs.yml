@@ -8,6 +8,7 @@ site_dir: site
 strict: true
 nav:
   - Home: index.md
+  - How semial is built: architecture.md
   - How-to:
       - Run folders and watching runs: how-to/runs.md
       - Your own data: how-to/own-data.md
