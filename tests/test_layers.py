@@ -45,6 +45,7 @@ SUBLAYERS = {
     ),
     "semial.campaign": (
         "seeds",
+        "records",
         "protocol",
         "config",
         "run_folder",

@@ -12,11 +12,13 @@ from semial.campaign.config import (
     campaign_preset,
     with_overrides,
 )
-from semial.campaign.run_folder import METRICS_COLUMNS, RunFolder, RunFolderError
+from semial.campaign.records import METRICS_COLUMNS, MissionRow
+from semial.campaign.run_folder import RunFolder, RunFolderError
 from semial.campaign.tracking import CampaignCallback, Examples
 
 __all__ = [
     "METRICS_COLUMNS",
+    "MissionRow",
     "PRESETS",
     "CampaignCallback",
     "CampaignConfig",

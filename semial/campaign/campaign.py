@@ -26,6 +26,7 @@ from semial.campaign.config import CampaignConfig
 from semial.campaign.knowledge import buffer_class_counts, overview_prior
 from semial.campaign.mission import MissionLog, Perception, fly_mission
 from semial.campaign.protocol import mission_planner
+from semial.campaign.records import MissionRow
 from semial.campaign.run_folder import RunFolder
 from semial.campaign.seeds import (
     CLICK_STREAM,
@@ -546,36 +547,36 @@ class _Campaign:
         labelled = self.strategy.labelled_pixels(train_data, self.human)
         human_images = sum(1 for n in labelled if n) + self.warm["images"]
         human_pixels = sum(labelled) + self.warm["pixels"]
-        row = {
-            "mission": m,
-            "planner": config.planner,
-            "strategy": config.labelling.strategy,  # the name the config resolves
-            "seed": config.seed,
-            "human_images": human_images,
-            "human_pixels": human_pixels,
-            "pseudo_pixels": int(sum(s.count(SOURCE_PSEUDO) for s in train_data)),
-            "train_images": len(train_data),
-            "train_steps": result.steps,
-            "miou": round(scores["miou"], 5),
-            "accuracy": round(scores["accuracy"], 5),
-            "ece": round(scores["ece"], 5),
-            "flight_time_s": round(log.flight_time_s, 2),
-            "wall_time_s": round(time.perf_counter() - t0 + result.resumed_seconds, 2),
-            "train_time_s": round(train_time, 2),
-            "images": log.num_images,
-            "iou": [round(v, 5) if v == v else None for v in scores["iou"]],
-            "human_clicks": clicks,
-            # the labels that chose the weights (dense: not in human_*; held_out: in them)
-            "validation_images": self.val_cost.images if self.val_cost else 0,
-            "validation_pixels": self.val_cost.pixels if self.val_cost else 0,
-            "validation_seconds": round(self.validation_seconds(), 1),
-            # the pseudo labels against the simulator's truth (measured, never trained on)
-            "pseudo_accuracy": _accuracy(self.pseudo_conf),
-            "pseudo_confusion": None if self.pseudo_conf is None else self.pseudo_conf.tolist(),
-            "human_seconds": round(
+        row = MissionRow(
+            mission=m,
+            planner=config.planner,
+            strategy=config.labelling.strategy,  # the name the config resolves
+            seed=config.seed,
+            human_images=human_images,
+            human_pixels=human_pixels,
+            pseudo_pixels=int(sum(s.count(SOURCE_PSEUDO) for s in train_data)),
+            train_images=len(train_data),
+            train_steps=result.steps,
+            miou=round(scores["miou"], 5),
+            accuracy=round(scores["accuracy"], 5),
+            ece=round(scores["ece"], 5),
+            flight_time_s=round(log.flight_time_s, 2),
+            human_clicks=clicks,
+            human_seconds=round(
                 human_seconds(config.labelling, human_images, human_pixels, clicks), 1
             ),
-        }
+            # the labels that chose the weights (dense: not in human_*; held_out: in them)
+            validation_images=self.val_cost.images if self.val_cost else 0,
+            validation_pixels=self.val_cost.pixels if self.val_cost else 0,
+            validation_seconds=round(self.validation_seconds(), 1),
+            # the pseudo labels against the simulator's truth (measured, never trained on)
+            pseudo_accuracy=_accuracy(self.pseudo_conf),
+            wall_time_s=round(time.perf_counter() - t0 + result.resumed_seconds, 2),
+            train_time_s=round(train_time, 2),
+            images=log.num_images,
+            iou=[round(v, 5) if v == v else None for v in scores["iou"]],
+            pseudo_confusion=None if self.pseudo_conf is None else self.pseudo_conf.tolist(),
+        ).to_dict()
         self.run.commit_mission(row)
         self.rows.append(row)
         left_s = time_left_s([r.get("wall_time_s", 0.0) for r in self.rows], config.missions)

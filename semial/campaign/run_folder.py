@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from semial.campaign.config import CampaignConfig, resolve_threads
+from semial.campaign.records import METRICS_COLUMNS
 from semial.config_io import ConfigError, load_toml, write_toml_atomic
 from semial.model.device import resolve_device, resolve_precision
 from semial.storage.arrays import read_arrays
@@ -62,42 +63,10 @@ from sim3d.files import (
 
 __all__ = [
     "HISTORY_COLUMNS",
-    "METRICS_COLUMNS",
     "TIMING_COLUMNS",
     "RunFolder",
     "RunFolderError",
 ]
-
-METRICS_COLUMNS = (
-    "mission",
-    "planner",
-    "strategy",
-    "seed",
-    "human_images",
-    "human_pixels",
-    "pseudo_pixels",
-    "train_images",
-    "train_steps",
-    "miou",
-    "accuracy",
-    "ece",
-    "flight_time_s",
-    "human_clicks",
-    "human_seconds",
-    "validation_images",
-    "validation_pixels",
-    "validation_seconds",
-    "pseudo_accuracy",
-)
-"""Columns of metrics.csv: everything in them is decided by the config and the seed.
-``human_clicks`` counts answered segments (strategy ``clicks``), ``human_seconds`` the
-human labelling effort by the config's cost model (``labelling.cost``); both cumulative,
-like ``human_images`` and ``human_pixels``. ``validation_images``, ``validation_pixels``
-and ``validation_seconds``: the labels of the set that chose the mission's weights
-(``validation = "dense"``: not part of the human figures; ``"held_out"``: part of them).
-``pseudo_accuracy``: the share of the training set's pseudo labels that equal the
-simulator's truth (empty without any; a measurement, state.json keeps the whole
-``pseudo_confusion``)."""
 
 TIMING_COLUMNS = ("mission", "wall_time_s", "train_time_s")
 """Columns of timings.csv."""

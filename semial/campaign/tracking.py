@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from semial.campaign.records import SCALARS
 from semial.config_io import flatten
 from sim3d.classes import ClassTable
 from sim3d.files import disk_full_error, write_atomic
@@ -273,21 +274,6 @@ def _hparam(value):
     if isinstance(value, bool | int | float | str):
         return value
     return json.dumps(value)
-
-
-SCALARS = {
-    "metrics/miou": "miou",
-    "metrics/accuracy": "accuracy",
-    "metrics/ece": "ece",
-    "labels/human_images": "human_images",
-    "labels/human_pixels": "human_pixels",
-    "labels/human_seconds": "human_seconds",
-    "labels/human_clicks": "human_clicks",
-    "labels/pseudo_pixels": "pseudo_pixels",
-    "time/wall_time_s": "wall_time_s",
-    "time/train_time_s": "train_time_s",
-}
-"""TensorBoard tag -> metrics row key; each is logged at step = mission."""
 
 
 class TensorBoardLog(CampaignCallback):

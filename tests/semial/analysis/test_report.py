@@ -6,7 +6,7 @@ import pytest
 
 from semial.analysis.report import load_run, write_report
 from semial.campaign import RunFolder, RunFolderError, campaign_preset, with_overrides
-from semial.campaign.run_folder import METRICS_COLUMNS
+from semial.campaign.records import METRICS_COLUMNS
 from sim3d.files import OutputError
 
 OLD_METRICS_COLUMNS = [c for c in METRICS_COLUMNS if c not in ("human_clicks", "human_seconds")]

@@ -9,7 +9,7 @@ import pytest
 from semial.analysis.report import write_report
 from semial.analysis.seen import district_raster, human_footprints, seen_mask, seen_shares
 from semial.campaign import RunFolder, campaign_preset, with_overrides
-from semial.campaign.run_folder import METRICS_COLUMNS
+from semial.campaign.records import METRICS_COLUMNS
 from sim3d.recipes import resolve_scene
 from sim3d.scene import Scene
 

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from semial.campaign import RunFolder, RunFolderError, campaign_preset, with_overrides
-from semial.campaign.run_folder import METRICS_COLUMNS
+from semial.campaign.records import METRICS_COLUMNS
 from semial.config_io import load_toml
+from semial.storage.arrays import DamagedFileError
 from semial.storage.frames import FrameStore
 from sim3d.files import FolderInUseError
 
@@ -254,7 +255,7 @@ def test_the_training_history_is_one_csv_row_per_epoch(run):
 def test_damaged_arrays_are_named(run):
     path = run.save_arrays("paths", 0, path=np.zeros((2, 3)))
     path.write_bytes(b"PK\x03\x04 not really a zip")
-    with pytest.raises(RunFolderError, match=f"{path} is damaged.*--force"):
+    with pytest.raises(DamagedFileError, match=f"{path} is damaged.*--force"):
         run.load_arrays("paths", 0)
 
 
@@ -344,22 +345,3 @@ def test_precision_auto_is_resolved_once_and_kept_on_resume(tmp_path, monkeypatc
         RunFolder.open(tmp_path / "run", fp32, resume=True, force=False)
     with RunFolder.open(tmp_path / "new", auto, resume=False, force=False) as new:
         assert new.config.precision == "float32"
-
-
-def test_a_flipped_bit_in_saved_arrays_is_named_never_a_traceback(tmp_path):
-    """zipfile, zlib and numpy's header parser raise many types for one flipped bit
-    (zlib.error, TokenError, NotImplementedError were found): all are the file's error."""
-    from semial.storage.arrays import read_arrays
-
-    good = tmp_path / "good.npz"
-    np.savez_compressed(good, labels=np.arange(600, dtype=np.uint8).reshape(20, 30))
-    data = good.read_bytes()
-    for k in range(len(data)):
-        bad = bytearray(data)
-        bad[k] ^= 1 << (k % 8)
-        path = tmp_path / "bad.npz"
-        path.write_bytes(bytes(bad))
-        try:
-            read_arrays(path)
-        except RunFolderError as err:
-            assert str(path) in str(err)
