@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from semial.campaign.upgrade import refuse_legacy_overrides
 from semial.config_io import STRICT, ConfigError, from_plain, to_plain
 from semial.labelling.config import ClickConfig, LabelCostConfig, LabellingConfig
 from semial.labelling.strategies import STRATEGIES
@@ -300,59 +301,9 @@ class CampaignConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> CampaignConfig:
-        """The config of plain data (a ``config.toml``); the top-level re-training keys of
-        configs written before the ``retraining`` section are read into it."""
-        return from_plain(cls, upgrade_legacy_keys(data, stored=True))
-
-
-LEGACY_RETRAINING_KEYS = {
-    "retrain": "start",
-    "retrain_steps": "steps",
-    "retrain_schedule": "schedule",
-    "validate_every": "validate_every",
-    "patience": "patience",
-    "class_weighting": "class_weighting",
-    "retrain_frozen_blocks": "frozen_blocks",
-}
-"""Top-level keys of configs before the ``retraining`` section (run folders, sweep files and
-``--set`` of earlier versions) and their names in it."""
-
-
-def upgrade_legacy_keys(data: dict, stored: bool = False) -> dict:
-    """``data`` (plain config data or overrides) with the old top-level re-training keys
-    moved into the ``retraining`` table, so old run folders resume and old sweep files run
-    as before. A key given both ways is refused. A stored config without
-    ``labelling.self_pseudo`` ran ``self`` with sparse pseudo labels, and says so.
-
-    ``device`` was a config key too; where a run goes is now the session's choice
-    (``run_campaign(device=...)``, ``--device``), recorded per session in state.json. A
-    stored config's (``stored``) is dropped; an override naming it is refused."""
-    if not isinstance(data, dict):
-        return data
-    out = dict(data)
-    if "device" in out:
-        if not stored:
-            raise ConfigError(
-                "device: where a run goes is not a config key but the session's choice: "
-                "pass --device (semial campaign, semial sweep; a sweep file's top-level "
-                "device = ...) or run_campaign(device=...)"
-            )
-        del out["device"]
-    labelling = out.get("labelling")
-    if stored and isinstance(labelling, dict) and "self_pseudo" not in labelling:
-        # ``self`` drew sparse pseudo labels before the setting existed (its default is the
-        # reference's dense labels now): a stored config says what its run did
-        out["labelling"] = {**labelling, "self_pseudo": "sparse"}
-    if not LEGACY_RETRAINING_KEYS.keys() & out.keys():
-        return out
-    retraining = dict(out.get("retraining") or {})
-    for old, new in LEGACY_RETRAINING_KEYS.items():
-        if old in out:
-            if new in retraining:
-                raise ConfigError(f"{old}: given also as retraining.{new}; keep one")
-            retraining[new] = out.pop(old)
-    out["retraining"] = retraining
-    return out
+        """The config of plain data (a ``config.toml``, current: an earlier semial's is
+        brought up to date once by ``semial upgrade``, :mod:`semial.campaign.upgrade`)."""
+        return from_plain(cls, data)
 
 
 def resolve_threads(threads: int) -> int:
@@ -496,7 +447,7 @@ def with_overrides(config: CampaignConfig, overrides: dict) -> CampaignConfig:
     user's imported scene was scored on a procedural town before, silently)."""
     if not isinstance(overrides, dict):
         raise ConfigError(f"overrides must be a table of config keys, got {overrides!r}")
-    overrides = upgrade_legacy_keys(overrides)
+    refuse_legacy_overrides(overrides)
     merged = merge_overrides(to_plain(config), overrides)
     evaluation = overrides.get("evaluation")
     names_test = isinstance(evaluation, dict) and "scene" in evaluation

@@ -49,6 +49,7 @@ import torch
 
 from semial.campaign.config import CampaignConfig, resolve_threads
 from semial.campaign.records import METRICS_COLUMNS
+from semial.campaign.upgrade import check_current, upgrade_config
 from semial.config_io import ConfigError, load_toml, write_toml_atomic
 from semial.model.device import resolve_device, resolve_precision
 from semial.storage.arrays import read_arrays
@@ -234,12 +235,37 @@ class RunFolder:
         if not (root / MARKER).is_file():
             raise RunFolderError(f"cannot resume {root}: it is not a run folder (no config.toml)")
         try:
-            return CampaignConfig.from_dict(load_toml(root / MARKER))
+            data = load_toml(root / MARKER)
+            config = CampaignConfig.from_dict(upgrade_config(data)[0])
         except ConfigError as err:
             raise RunFolderError(
                 f"{root / MARKER} does not hold a valid config ({err}); restore it, or start "
                 "a new run folder"
             ) from None
+        try:
+            check_current(data, root / MARKER, root)  # valid once upgraded, but not current
+        except ConfigError as err:
+            raise RunFolderError(str(err)) from None
+        return config
+
+    @staticmethod
+    def upgrade(root: str | os.PathLike) -> list[str]:
+        """Bring the ``config.toml`` of the run folder ``root``, written by an earlier
+        semial, up to date in place (:mod:`semial.campaign.upgrade`); returns what changed,
+        one line each (none: it was current). The upgraded config is read back as a
+        campaign config before it replaces the old one, atomically."""
+        path = Path(root) / MARKER
+        if not path.is_file():
+            raise RunFolderError(f"{root} is not a run folder (no {MARKER})")
+        try:
+            data, changes = upgrade_config(load_toml(path))
+            if changes:
+                CampaignConfig.from_dict(data)
+        except ConfigError as err:
+            raise RunFolderError(f"{path}: cannot upgrade it ({err})") from None
+        if changes:
+            write_toml_atomic(path, data)
+        return changes
 
     # --- state ----------------------------------------------------------------------------
     def state(self) -> dict:

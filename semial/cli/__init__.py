@@ -49,6 +49,7 @@ app.command("campaign")(learn_cmds.campaign)
 app.command("report")(learn_cmds.report)
 app.command("list")(learn_cmds.list_)
 app.command("viz")(learn_cmds.viz)
+app.command("upgrade")(learn_cmds.upgrade)
 app.command("sweep")(sweep_cmds.sweep)
 app.command("sequence")(sequence_cmds.sequence)
 

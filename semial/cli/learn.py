@@ -254,3 +254,29 @@ def viz(
 
     path = export_run_html(run, html, mode, force=force)
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+def upgrade(
+    folders: Annotated[list[Path], typer.Argument(help="Run folders or sequence folders.")],
+) -> None:
+    """Bring run and sequence folders an earlier semial wrote up to date, in place, once:
+    old re-training keys into the retraining section, the stored device dropped, and
+    labelling.self_pseudo = "sparse" where the setting did not exist yet (what such runs
+    did). Then they resume, report and show as before. A current folder is left as it is.
+
+    Example: semial upgrade runs/study/*-seed?
+    """
+    from semial.campaign.run_folder import RunFolder
+    from semial.continual.sequence import upgrade_sequence
+    from semial.continual.sequence_report import is_sequence_folder
+
+    for folder in folders:
+        changes = (
+            upgrade_sequence(folder) if is_sequence_folder(folder) else RunFolder.upgrade(folder)
+        )
+        if not changes:
+            typer.echo(f"{folder}: current, left as it is")
+            continue
+        typer.echo(f"{folder}: upgraded")
+        for change in changes:
+            typer.echo(f"  {change}")

@@ -36,6 +36,7 @@ from pydantic import Field, field_validator
 from pydantic.dataclasses import dataclass as config_dataclass
 
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
+from semial.campaign.upgrade import check_current, upgrade_config
 from semial.config_io import STRICT, ConfigError, from_plain, load_toml, to_plain, write_toml_atomic
 from semial.continual.memory import MEMORIES, memory_for
 from semial.continual.transfer import TransferMeasures, transfer_measures
@@ -49,6 +50,8 @@ __all__ = [
     "deployment_config",
     "parse_sequence",
     "run_sequence",
+    "stored_sequence",
+    "upgrade_sequence",
 ]
 
 MARKER = "sequence.toml"
@@ -92,7 +95,7 @@ class SequenceConfig:
     @classmethod
     def from_dict(cls, data: dict) -> SequenceConfig:
         """The config of plain data (a ``sequence.toml``); ``campaign`` is read as a
-        campaign config file is (old keys included)."""
+        campaign config file is."""
         if not isinstance(data, dict):
             raise ConfigError(f"a sequence config must be a table, got {data!r}")
         campaign = data.get("campaign", campaign_preset("quick").to_dict())
@@ -213,6 +216,34 @@ def _read_rows(root: Path) -> list[dict]:
     return json.loads(path.read_text())["rows"] if path.is_file() else []
 
 
+def stored_sequence(root: Path) -> SequenceConfig:
+    """The config of the sequence folder ``root``; one an earlier semial wrote is refused
+    with the command that upgrades it (:mod:`semial.campaign.upgrade`)."""
+    data = load_toml(root / MARKER)
+    if isinstance(data, dict) and isinstance(data.get("campaign"), dict):
+        check_current(data["campaign"], root / MARKER, root)
+    return SequenceConfig.from_dict(data)
+
+
+def upgrade_sequence(root: Path) -> list[str]:
+    """Bring a sequence folder an earlier semial wrote up to date in place: the campaign
+    table of its ``sequence.toml`` and every deployment's run folder; returns what changed,
+    one line each."""
+    from semial.campaign.run_folder import RunFolder
+
+    path = root / MARKER
+    data = load_toml(path)
+    campaign, changes = upgrade_config(data.get("campaign", {}))
+    changes = [f"{MARKER}: campaign.{c}" for c in changes]
+    if changes:
+        SequenceConfig.from_dict({**data, "campaign": campaign})  # must read back
+        write_toml_atomic(path, {**data, "campaign": campaign})
+    for folder in sorted(root.glob("deployment_*")):
+        if (folder / "config.toml").is_file():
+            changes += [f"{folder.name}: {c}" for c in RunFolder.upgrade(folder)]
+    return changes
+
+
 def _write_rows(root: Path, rows: list[dict], worlds: list[str]) -> None:
     write_atomic(root / "transfer.json", json.dumps({"worlds": worlds, "rows": rows}, indent=1))
 
@@ -223,7 +254,7 @@ def _open(config: SequenceConfig | None, root: Path, resume: bool, force: bool) 
     if resume:
         if not marker.is_file():
             raise ConfigError(f"{root} holds no sequence ({MARKER}); start it without --resume")
-        stored = SequenceConfig.from_dict(load_toml(marker))
+        stored = stored_sequence(root)
         if config is not None and config.to_dict() != stored.to_dict():
             raise ConfigError(
                 f"the options differ from the sequence's {MARKER} in {root}; resume without "

@@ -19,8 +19,7 @@ import numpy as np
 from semial.analysis.findings import sample_std
 from semial.analysis.report import install_report
 from semial.campaign.run_folder import RunFolderError
-from semial.config_io import load_toml
-from semial.continual.sequence import MARKER, SequenceConfig
+from semial.continual.sequence import MARKER, SequenceConfig, stored_sequence
 from semial.continual.transfer import TransferMeasures, transfer_measures
 from sim3d.files import check_output_folder, new_folder
 
@@ -63,7 +62,7 @@ def load_sequence(root: str | os.PathLike) -> SequenceRecord:
     root = Path(root)
     if not is_sequence_folder(root):
         raise RunFolderError(f"{root} is not a sequence folder (no {MARKER})")
-    config = SequenceConfig.from_dict(load_toml(root / MARKER))
+    config = stored_sequence(root)
     path = root / "transfer.json"
     data = json.loads(path.read_text()) if path.is_file() else {"worlds": [], "rows": []}
     worlds = data["worlds"] or [d.scene for d in config.deployments]
