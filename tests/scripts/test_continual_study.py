@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from tests.semial.campaign.test_sequence_report import make_sequence
+from tests.semial.continual.test_sequence_report import make_sequence
 
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("continual", ROOT / "scripts" / "continual_study.py")
