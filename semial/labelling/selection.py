@@ -122,18 +122,18 @@ def select_top_then_random(
 
 
 def human_labels(
-    pred: np.ndarray,
+    scores: np.ndarray,
     truth: np.ndarray,
-    num_classes: int,
     selection: LabelSelection,
     rng: np.random.Generator,
 ) -> np.ndarray:
     """Sparse human labels: (H, W) uint8, the annotator's (= ground truth) class where
-    selected by region impurity of ``pred``, IGNORE_INDEX elsewhere. Pixels whose truth
-    is IGNORE_INDEX are never selected."""
-    if pred.shape != truth.shape:
-        raise ValueError(f"pred {pred.shape} and truth {truth.shape} differ in shape")
-    scores = region_impurity(pred, num_classes)
+    ``selection`` picks by the (H, W) ``scores`` (highest first; the reference scores by
+    :func:`region_impurity` of the prediction), IGNORE_INDEX elsewhere. Pixels whose truth
+    is IGNORE_INDEX are never selected. How pixels are scored and how they are selected
+    are apart: a strategy of its own passes its own scores."""
+    if scores.shape != truth.shape:
+        raise ValueError(f"scores {scores.shape} and truth {truth.shape} differ in shape")
     mask = select_top_then_random(scores, selection, rng, candidates=truth != IGNORE_INDEX)
     return np.where(mask, truth, IGNORE_INDEX).astype(np.uint8)
 

@@ -4,7 +4,8 @@ on a name.
 
 A strategy decides, after each mission:
 
-* which waypoint images a human labels and how (:meth:`Strategy.label_frame`);
+* which waypoint images a human labels and how (:meth:`Strategy.label_frame`; ``semi``'s
+  pixels by :meth:`Strategy.pixel_scores`, region impurity);
 * whether the human also answers questions on the map (:meth:`Strategy.answer_segments`,
   ``clicks``);
 * for each stored image of the training set, its human labels (:meth:`Strategy.human_of`)
@@ -28,7 +29,12 @@ import numpy as np
 
 from semial.labelling.clicks import Answers, answer_segments, click_labels
 from semial.labelling.config import LabelCostConfig, LabellingConfig
-from semial.labelling.selection import LabelSelection, human_labels, scaled_alpha
+from semial.labelling.selection import (
+    LabelSelection,
+    human_labels,
+    region_impurity,
+    scaled_alpha,
+)
 from semial.mapping import MapRender, VoxelMap
 from semial.metrics import IGNORE_INDEX
 from semial.registry import Registry
@@ -72,6 +78,14 @@ class Strategy:
         """Human labels (H, W) uint8 (IGNORE_INDEX: unlabelled) of one waypoint frame;
         None: the human labels none of its pixels."""
         return None
+
+    def pixel_scores(
+        self, frame: StoredFrame, num_classes: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """(H, W) float: how much a human label is worth at each pixel of a waypoint frame,
+        highest first (``semi`` draws its sparse labels among the ``human_beta`` best):
+        the region impurity of the flight's prediction, as the reference."""
+        return region_impurity(frame.pred, num_classes)
 
     def answer_segments(
         self,
@@ -149,7 +163,8 @@ class Semi(Strategy):
     def label_frame(self, frame, num_classes, rng):
         alpha = scaled_alpha(self.config.human_alpha, frame.labels.size)
         selection = LabelSelection(alpha=alpha, beta=self.config.human_beta)
-        return human_labels(frame.pred, frame.labels, num_classes, selection, rng)
+        scores = self.pixel_scores(frame, num_classes, rng)
+        return human_labels(scores, frame.labels, selection, rng)
 
 
 @register_strategy

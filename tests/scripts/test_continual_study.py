@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from tests.semial.continual.test_sequence_report import make_sequence
 
 ROOT = Path(__file__).resolve().parents[2]

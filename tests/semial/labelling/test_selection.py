@@ -58,9 +58,8 @@ def test_human_labels_come_from_truth_on_class_borders():
     pred[:, 20:] = 1
     truth = pred.copy()
     truth[0, :] = IGNORE_INDEX
-    out = human_labels(
-        pred, truth, 2, LabelSelection(alpha=30, beta=0.05), np.random.default_rng(0)
-    )
+    scores = region_impurity(pred, 2)
+    out = human_labels(scores, truth, LabelSelection(alpha=30, beta=0.05), np.random.default_rng(0))
     sel = out != IGNORE_INDEX
     assert sel.sum() == 30
     np.testing.assert_array_equal(out[sel], truth[sel])
@@ -87,7 +86,7 @@ def test_selection_memory_on_a_400px_image_is_a_few_mb():
     pred = rng.integers(0, 6, (400, 400)).astype(np.uint8)
     truth = pred.copy()
     tracemalloc.start()
-    human_labels(pred, truth, 6, LabelSelection(), rng)
+    human_labels(region_impurity(pred, 6), truth, LabelSelection(), rng)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 8 * 2**20
