@@ -8,7 +8,7 @@ code:
 
 from __future__ import annotations
 
-import ast
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +18,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from tests.test_layers import graph, layer_of  # noqa: E402 (the one reading of the imports)
+
 OUT = ROOT / "docs" / "architecture.png"
 
 WHAT = {
@@ -53,33 +56,15 @@ STEPS = (
 """The five steps of ``semial.campaign.campaign._Campaign.mission``."""
 
 
-def package_of(module: str) -> str | None:
-    parts = module.split(".")
-    if parts[0] == "sim3d":
-        return "sim3d"
-    if parts[0] == "semial" and len(parts) > 1:
-        return f"semial.{parts[1]}"
-    return None
-
-
 def package_imports() -> set[tuple[str, str]]:
-    """(importer, imported) package pairs, every import of every source file."""
-    pairs = set()
-    for top in ("semial", "sim3d"):
-        for path in (ROOT / top).rglob("*.py"):
-            own = package_of(".".join(path.relative_to(ROOT).with_suffix("").parts))
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.Import):
-                    names = [a.name for a in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                    names = [node.module]
-                else:
-                    continue
-                for name in names:
-                    other = package_of(name)
-                    if own in WHAT and other in WHAT and other != own:
-                        pairs.add((own, other))
-    return pairs
+    """(importer, imported) package pairs: the module graph tests/test_layers.py checks,
+    read at the package level."""
+    return {
+        (layer_of(a), layer_of(b))
+        for a, others in graph().items()
+        for b in others
+        if layer_of(a) in WHAT and layer_of(b) in WHAT and layer_of(a) != layer_of(b)
+    }
 
 
 def layered(pairs: set[tuple[str, str]]) -> tuple[list[list[str]], set[tuple[str, str]]]:

@@ -104,6 +104,9 @@ class Registry(Generic[T]):
         self._read_entry_points()
         return tuple(self._classes)
 
+    def values(self) -> Iterator[type[T]]:
+        return (cls for _, cls in self.items())
+
     def items(self) -> Iterator[tuple[str, type[T]]]:
         self._read_entry_points()
         return iter(list(self._classes.items()))

@@ -46,6 +46,7 @@ SUBLAYERS = {
     "semial.campaign": (
         "seeds",
         "records",
+        "upgrade",
         "protocol",
         "config",
         "run_folder",

@@ -39,7 +39,7 @@ def test_bad_sequence_files_are_one_line_and_write_nothing(tmp_path):
 
 
 def test_report_draws_sequences_and_refuses_a_mix(tmp_path):
-    from tests.semial.campaign.test_sequence_report import make_sequence
+    from tests.semial.continual.test_sequence_report import make_sequence
 
     seq = make_sequence(tmp_path / "a", 0, [[0.2, 0.1], [0.6, 0.2], [0.4, 0.7]])
     result = semial_cli("report", seq, "--out", tmp_path / "report")
