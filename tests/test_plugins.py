@@ -53,6 +53,8 @@ def test_the_listings_name_the_installed_plug_ins(env):
     assert "random_waypoints   Random waypoints over the whole area" in planners.stdout
     strategies = semial(env, "list", "strategies").stdout
     assert "random_pixels  sparse human labels at random pixels" in strategies
+    memories = semial(env, "list", "memories").stdout
+    assert "newest     the newest buffer_size images" in memories
 
 
 def test_a_campaign_of_plug_ins_resumes_and_reports(env, tmp_path):

@@ -176,10 +176,11 @@ def campaign(
 
 def list_(
     what: Annotated[
-        str, typer.Argument(help="presets, planners, strategies or scenes.")
+        str, typer.Argument(help="presets, planners, strategies, memories or scenes.")
     ] = "presets",
 ) -> None:
-    """List what exists, one line each: presets, planners, strategies or scene recipes.
+    """List what exists, one line each: presets, planners, strategies, memories (of a
+    deployment sequence) or scene recipes; plug-ins of installed packages included.
 
     Example: semial list scenes
     """
@@ -195,6 +196,10 @@ def list_(
         from semial.labelling.strategies import STRATEGIES
 
         rows = {name: cls.description for name, cls in STRATEGIES.items()}
+    elif what == "memories":
+        from semial.continual.memory import MEMORIES
+
+        rows = {name: cls.description for name, cls in MEMORIES.items()}
     elif what == "scenes":
         from sim3d.recipes import SCENES_DIR, available_recipes, load_recipe
 
@@ -202,7 +207,8 @@ def list_(
         typer.echo(f"scene recipes in {SCENES_DIR} (or pass a scene folder):")
     else:
         raise typer.BadParameter(
-            f"{what!r}: choose presets, planners, strategies or scenes", param_hint="WHAT"
+            f"{what!r}: choose presets, planners, strategies, memories or scenes",
+            param_hint="WHAT",
         )
     width = max(map(len, rows))
     for name, text in rows.items():

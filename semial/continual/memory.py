@@ -45,6 +45,8 @@ class Memory:
     to it so far (what reservoir sampling needs)."""
 
     name: ClassVar[str] = "base"
+    description: ClassVar[str] = ""
+    """One line for ``semial list memories``."""
     needs_scores: ClassVar[bool] = False
     """Whether :meth:`update` needs each new image's uncertainty."""
     buffer: list[Sample]
@@ -79,6 +81,7 @@ def _scores_of(new: LabelledSet, scores: np.ndarray | None) -> np.ndarray:
 @MEMORIES.register
 class NoMemory(Memory):
     name = "none"
+    description = "keeps nothing: fine-tuning on the new world only"
 
     def update(
         self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
@@ -89,6 +92,7 @@ class NoMemory(Memory):
 @MEMORIES.register
 class FullReplay(Memory):
     name = "full"
+    description = "keeps every earlier image (experience replay)"
 
     def update(
         self, new: LabelledSet, rng: np.random.Generator, scores: np.ndarray | None = None
@@ -106,6 +110,7 @@ class ReservoirReplay(Memory):
     full."""
 
     name = "reservoir"
+    description = "a uniform sample of buffer_size images of all seen so far"
     size: int = 64
 
     def update(
@@ -127,6 +132,7 @@ class UncertainReplay(Memory):
     """The ``size`` images of the highest uncertainty so far (ties: the earlier image)."""
 
     name = "uncertain"
+    description = "the buffer_size images of highest model uncertainty"
     needs_scores = True
     size: int = 64
 

@@ -200,6 +200,7 @@ def test_a_path_that_is_not_utf8_is_echoed_not_a_traceback(run, tmp_path):
         ("presets", ["smoke", "quick", "study", "places", "paper"]),
         ("planners", ["coverage", "local", "frontier", "optimisation", "sampling"]),
         ("strategies", ["full", "semi", "self", "clicks"]),
+        ("memories", ["none", "full", "reservoir", "uncertain"]),
         ("scenes", ["default", "places", "places-source", "study"]),
     ],
 )

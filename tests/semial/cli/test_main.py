@@ -86,7 +86,7 @@ def test_version_and_help():
 @pytest.mark.parametrize(
     "command",
     [
-        "demo", "pretrain", "campaign", "report", "viz", "sweep", "sequence", "list",
+        "demo", "pretrain", "campaign", "report", "viz", "sweep", "sequence", "list", "upgrade",
         "scene build town", "scene info", "scene render", "scene import potsdam",
         "scene import rasters", "scene import pointcloud",
     ],

@@ -13,6 +13,7 @@ from semial.training import LabelledSet
 @dataclass
 class NewestReplay(Memory):
     name = "newest"
+    description = "the newest buffer_size images of every deployment so far"
     size: int = 64
 
     def update(
