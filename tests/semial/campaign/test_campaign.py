@@ -22,6 +22,7 @@ from semial.campaign import (
     with_overrides,
 )
 from semial.config_io import ConfigError
+from semial.storage.arrays import DamagedFileError
 
 pytestmark = pytest.mark.slow  # end-to-end campaigns: the full tier
 
@@ -205,7 +206,7 @@ def test_the_overview_prior_steers_mission_0_and_is_read_back_on_resume(smoke_ru
     assert resumed.rows == result.rows
     (out / "prior.npz").write_bytes(b"cut")
     before = _listing(out)
-    with pytest.raises(RunFolderError, match="prior.npz"):
+    with pytest.raises(DamagedFileError, match="prior.npz is damaged"):
         run_campaign(None, out, resume=True, progress=False)
     assert _listing(out) == before  # named before anything is written
 
