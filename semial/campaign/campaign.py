@@ -24,7 +24,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from semial.campaign.config import CampaignConfig
 from semial.campaign.knowledge import buffer_class_counts, overview_prior
-from semial.campaign.mission import MissionLog, Perception, fly_mission
+from semial.campaign.mission import FlightPlan, MissionLog, Perception, Sensor, fly_mission
 from semial.campaign.protocol import mission_planner
 from semial.campaign.records import MissionRow
 from semial.campaign.run_folder import RunFolder
@@ -398,22 +398,23 @@ class _Campaign:
                     self.on_waypoint(m, lg, vmap)
 
             informed = replace(world.ctx, **self.knowledge)  # world.ctx when knowledge is off
-            log = fly_mission(
+            plan = FlightPlan(
                 m,
-                replace(informed, map=vmap),
-                _planner(config, m, world, informed),
-                world.renderer,
-                world.intrinsics,
-                perceive,
-                vmap,
-                self.store,
                 world.start,
                 config.mission.budget_s,
-                rng,
                 stream_interval_s=config.mission.stream_interval_s,
                 max_waypoints=config.mission.max_waypoints,
-                on_waypoint=waypoint,
                 capture_start=m == 0,  # later missions start where mission 0 did
+            )
+            log = fly_mission(
+                plan,
+                replace(informed, map=vmap),
+                _planner(config, m, world, informed),
+                Sensor(world.renderer, world.intrinsics, perceive),
+                vmap,
+                self.store,
+                rng,
+                on_waypoint=waypoint,
             )
         self.say(f"mission {m}: flew {log.flight_time_s:.0f} s, {log.num_images} images")
         return log

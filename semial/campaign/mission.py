@@ -22,7 +22,7 @@ from sim3d.camera import Intrinsics, camera_pose
 from sim3d.flight import Budget
 from sim3d.render import Frame, Renderer
 
-__all__ = ["MissionLog", "Perception", "fly_mission", "stream_points"]
+__all__ = ["FlightPlan", "MissionLog", "Perception", "Sensor", "fly_mission", "stream_points"]
 
 
 @dataclass
@@ -78,30 +78,52 @@ def stream_points(points: np.ndarray, spacing_m: float) -> np.ndarray:
     return points[i] + t[:, None] * seg[i]
 
 
+@dataclass(frozen=True)
+class FlightPlan:
+    """What a mission is asked to fly."""
+
+    mission: int
+    """Index of the mission in its campaign (the frames' keys carry it)."""
+    start: np.ndarray
+    """(3,) start position, metres."""
+    budget_s: float
+    """Flight-time budget, seconds."""
+    stream_interval_s: float = 0.0
+    """Seconds of flight at full speed between the images taken along a leg (0: none)."""
+    max_waypoints: int = 100
+    capture_start: bool = True
+    """False: the start's image is not taken again (every mission of a campaign starts
+    where the first one did)."""
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """The robot's camera and the vision that reads it."""
+
+    renderer: Renderer
+    intrinsics: Intrinsics
+    perceive: Perception
+
+
 def fly_mission(
-    mission: int,
+    plan: FlightPlan,
     ctx: PlanningContext,
     planner: Planner,
-    renderer: Renderer,
-    intrinsics: Intrinsics,
-    perceive: Perception,
+    sensor: Sensor,
     vmap: VoxelMap,
     store: FrameStore,
-    start: np.ndarray,
-    budget_s: float,
     rng: np.random.Generator,
-    stream_interval_s: float = 0.0,
-    max_waypoints: int = 100,
     on_waypoint: Callable[[MissionLog], None] | None = None,
-    capture_start: bool = True,
 ) -> MissionLog:
-    """Fly one mission from ``start`` (3,) metres; returns its log. ``ctx.map`` must be
-    ``vmap`` for map-based planners. ``capture_start`` False: the start's image is not taken
-    again (every mission of a campaign starts where the first one did)."""
-    position = check_start(ctx, start)
-    budget = Budget(budget_s)
+    """Fly ``plan`` with ``planner``, every image into ``vmap`` and ``store``; returns the
+    mission's log. ``ctx.map`` must be ``vmap`` for map-based planners; ``on_waypoint``
+    is called after every leg."""
+    mission, max_waypoints = plan.mission, plan.max_waypoints
+    renderer, intrinsics, perceive = sensor.renderer, sensor.intrinsics, sensor.perceive
+    position = check_start(ctx, plan.start)
+    budget = Budget(plan.budget_s)
     log = MissionLog()
-    spacing = stream_interval_s * ctx.flight.config.max_speed_mps
+    spacing = plan.stream_interval_s * ctx.flight.config.max_speed_mps
 
     def capture(positions: list[np.ndarray], kinds: list[str]) -> None:
         poses = [camera_pose(*p) for p in positions]
@@ -114,7 +136,7 @@ def fly_mission(
             key = store.add(mission, kind, f.rgb, f.depth, f.labels, pred, f.pose)
             log.frame_keys.append(key)
 
-    if capture_start:
+    if plan.capture_start:
         capture([position], ["waypoint"])
     log.waypoints.append(position.copy())
     for _ in range(max_waypoints):

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from semial.campaign.mission import Perception, fly_mission, stream_points
+from semial.campaign.mission import FlightPlan, Perception, Sensor, fly_mission, stream_points
 from semial.mapping import VoxelMapConfig
 from semial.planning import Leg, PlanningContext, StartError
 from semial.storage.frames import FrameStore
@@ -118,19 +118,14 @@ def fly(world, tmp_path, goals=GOALS, **kwargs):
     vmap, store, perceive = empty_map(), FrameStore(tmp_path / "frames"), FakePerception()
     seen = []
     log = fly_mission(
-        3,
+        FlightPlan(3, np.array(START), 100.0, **kwargs),
         ctx,
         Scripted(goals),
-        renderer,
-        intrinsics,
-        perceive,
+        Sensor(renderer, intrinsics, perceive),
         vmap,
         store,
-        np.array(START),
-        100.0,
         np.random.default_rng(0),
         on_waypoint=lambda lg: seen.append((len(lg.waypoints), lg.flight_time_s)),
-        **kwargs,
     )
     return log, vmap, store, perceive, seen
 
@@ -178,16 +173,12 @@ def test_a_bad_start_is_refused_before_any_image(world, tmp_path):
     store = FrameStore(tmp_path / "frames")
     with pytest.raises(StartError, match="the start position is not valid"):
         fly_mission(
-            0,
+            FlightPlan(0, np.array([10.0, 10.0, 2.0]), 100.0),  # below the 10 m altitude limit
             ctx,
             Scripted(GOALS),
-            renderer,
-            intrinsics,
-            FakePerception(),
+            Sensor(renderer, intrinsics, FakePerception()),
             empty_map(),
             store,
-            np.array([10.0, 10.0, 2.0]),  # below the 10 m altitude limit
-            100.0,
             np.random.default_rng(0),
         )
     assert store.keys() == []
