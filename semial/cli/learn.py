@@ -263,23 +263,35 @@ def viz(
 
 
 def upgrade(
-    folders: Annotated[list[Path], typer.Argument(help="Run folders or sequence folders.")],
+    folders: Annotated[
+        list[Path], typer.Argument(help="Run folders, sequence folders or sweep folders.")
+    ],
 ) -> None:
     """Bring run and sequence folders an earlier semial wrote up to date, in place, once:
     old re-training keys into the retraining section, the stored device dropped, and
     labelling.self_pseudo = "sparse" where the setting did not exist yet (what such runs
-    did). Then they resume, report and show as before. A current folder is left as it is.
+    did). Then they resume, report and show as before. A sweep folder: each of its trials.
+    A current folder is left as it is.
 
-    Example: semial upgrade runs/study/*-seed?
+    Example: semial upgrade runs/study
     """
     from semial.campaign.run_folder import RunFolder
     from semial.continual.sequence import upgrade_sequence
     from semial.continual.sequence_report import is_sequence_folder
 
     for folder in folders:
-        changes = (
-            upgrade_sequence(folder) if is_sequence_folder(folder) else RunFolder.upgrade(folder)
-        )
+        trials = sorted(p.parent for p in folder.glob("*/config.toml"))
+        if not (folder / "config.toml").is_file() and not is_sequence_folder(folder) and trials:
+            typer.echo(f"{folder}: a sweep of {len(trials)} trials")
+            _upgrade_each(trials, RunFolder.upgrade)
+            continue
+        upgrade_one = upgrade_sequence if is_sequence_folder(folder) else RunFolder.upgrade
+        _upgrade_each([folder], upgrade_one)
+
+
+def _upgrade_each(folders: list[Path], upgrade_one) -> None:
+    for folder in folders:
+        changes = upgrade_one(folder)
         if not changes:
             typer.echo(f"{folder}: current, left as it is")
             continue

@@ -75,3 +75,22 @@ def test_a_current_config_passes_and_old_override_names_are_refused(tmp_path):
         with_overrides(study, {"retrain_steps": 1000})
     with pytest.raises(ConfigError, match="device: where a run goes is not a config key"):
         with_overrides(study, {"device": "cpu"})
+
+
+def test_semial_upgrade_takes_a_sweep_folder_and_says_what_changed(tmp_path):
+    from tests.semial.cli.runner import semial_cli
+
+    flat, then = old_config()
+    sweep = tmp_path / "sweep"
+    for trial in ("a", "b"):
+        (sweep / trial).mkdir(parents=True)
+        write_toml_atomic(sweep / trial / "config.toml", flat)
+    (sweep / "sweep.toml").write_text('preset = "study"\n')
+    result = semial_cli("upgrade", sweep)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert lines[0] == f"{sweep}: a sweep of 2 trials"
+    assert lines[1] == f"{sweep / 'a'}: upgraded" and "  retrain_steps -> retraining.steps" in lines
+    assert RunFolder.stored_config(sweep / "b") == then
+    again = semial_cli("upgrade", sweep / "a").output.strip()
+    assert again == f"{sweep / 'a'}: current, left as it is"
