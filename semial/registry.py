@@ -43,16 +43,12 @@ class PluginError(ValueError):
 class Registry(Generic[T]):
     """Classes of one kind (``kind``: "planner", "strategy", "memory") by ``name``."""
 
-    def __init__(
-        self, kind: str, group: str, base: type | None = None, needs: tuple[str, ...] = ()
-    ) -> None:
+    def __init__(self, kind: str, group: str, base: type) -> None:
         self.kind = kind
         self.group = group
         """Entry-point group that installed distributions declare their plug-ins in."""
         self.base = base
-        """The class every plug-in subclasses (None: any class with ``needs``)."""
-        self.needs = ("name", *needs)
-        """Attributes every plug-in class has."""
+        """The class every plug-in subclasses (it declares ``name`` and the hooks)."""
         self._classes: dict[str, type[T]] = {}
         self._imported: dict[str, type[T]] = {}
         """``"module:Class"`` names resolved so far (not listed by :meth:`names`)."""
@@ -96,9 +92,6 @@ class Registry(Generic[T]):
     def __iter__(self) -> Iterator[str]:
         return iter(self.names())
 
-    def __len__(self) -> int:
-        return len(self.names())
-
     def names(self) -> tuple[str, ...]:
         """Every name known without importing a module: registered and installed."""
         self._read_entry_points()
@@ -114,11 +107,8 @@ class Registry(Generic[T]):
     def _check(self, cls: object, where: str) -> None:
         if not isinstance(cls, type):
             raise PluginError(f"{self.kind} {where}: not a class")
-        if self.base is not None and not issubclass(cls, self.base):
+        if not issubclass(cls, self.base):
             raise PluginError(f"{self.kind} {where}: not a subclass of {self.base.__qualname__}")
-        missing = [a for a in self.needs if not hasattr(cls, a)]
-        if missing:
-            raise PluginError(f"{self.kind} {where}: lacks {', '.join(missing)}")
         name = cls.name  # type: ignore[attr-defined]
         if not isinstance(name, str) or not name:
             raise PluginError(f"{self.kind} {where}: needs a non-empty name")
@@ -140,13 +130,12 @@ class Registry(Generic[T]):
     def _read_entry_points(self) -> None:
         if self._entry_points_read:
             return
-        self._entry_points_read = True
         for point in entry_points(group=self.group):
             if point.name in self._classes:
                 continue
             try:
                 cls = point.load()
-            except Exception as err:  # a broken plug-in must not break semial's own names
+            except Exception as err:  # whatever its import raises, named as the plug-in's
                 raise PluginError(
                     f"{self.kind} {point.name!r} of entry point {point.value!r} "
                     f"({self.group}) cannot be loaded: {err}"
@@ -158,3 +147,4 @@ class Registry(Generic[T]):
                     f"name is {getattr(cls, 'name', None)!r}; they must agree"
                 )
             self._classes[point.name] = cls
+        self._entry_points_read = True  # only once all loaded: a broken one is named each time

@@ -55,8 +55,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semial.planning import PLANNERS
-
 __all__ = [
     "Curves",
     "EffortToReach",
@@ -151,6 +149,10 @@ def mean_spread(values: np.ndarray, fmt: str = ".3f") -> str:
 
 
 def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.ndarray]]:
+    # here, not at module level: the planners pull in OMPL (0.7 s), which the other
+    # readers of this module (the world gate, the sequence report) never need
+    from semial.planning import PLANNERS
+
     claim = "map-based planners reach coverage's mIoU with about 1/3 of its human images"
     needed: dict[str, np.ndarray] = {}
     coverage = groups.get("coverage / full")

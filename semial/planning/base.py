@@ -169,9 +169,7 @@ class PlannerConfig:
         return {} if setup.altitude_choice else cls.with_altitude(setup.altitude_m)
 
 
-PLANNERS: Registry[PlannerConfig] = Registry(
-    "planner", "semial.planners", base=PlannerConfig, needs=("build", "uses_map")
-)
+PLANNERS: Registry[PlannerConfig] = Registry("planner", "semial.planners", base=PlannerConfig)
 """Planner name -> config class (:mod:`semial.registry`: ``"module:Class"`` names and the
 ``semial.planners`` entry points work too)."""
 

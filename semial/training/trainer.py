@@ -443,12 +443,14 @@ def _freeze(model: ERFNet, blocks: int) -> list[nn.Module]:
 
 def _checked_sets(
     model: ERFNet, train_set: LabelledSet, val_set: LabelledSet | None, config: TrainConfig
-) -> tuple[LabelledSet, LabelledSet | None]:
-    """The training and validation sets at the config's image size, refused with a clear
-    error when nothing is labelled or the depth channel does not match the model."""
+) -> tuple[LabelledSet, LabelledSet | None, tuple[np.ndarray, np.ndarray]]:
+    """The training and validation sets at the config's image size, and the training set's
+    (human, pseudo) sample pools; refused with a clear error when nothing is labelled or the
+    depth channel does not match the model."""
     size = None if config.image_size is None else (config.image_size, config.image_size)
     train_set = train_set.resized(size)
-    if sum(map(len, train_set.pools())) == 0:
+    pools = train_set.pools()
+    if sum(map(len, pools)) == 0:
         raise ValueError("the training set has no labelled pixel; label some images first")
     expect_depth = model.config.in_channels == 4
     if train_set.has_depth != expect_depth:
@@ -460,7 +462,7 @@ def _checked_sets(
         val_set = val_set.resized(size)
         if not any((s.labels != IGNORE_INDEX).any() for s in val_set):
             raise ValueError("the validation set has no labelled pixel; pass val_set=None")
-    return train_set, val_set
+    return train_set, val_set, pools
 
 
 @dataclass
@@ -510,7 +512,7 @@ class _Loop:
 
     def restore(self, model: ERFNet, saved: dict) -> None:
         """The state :meth:`snapshot` saved (the dropout masks' generators are set inside
-        the seeded context, by :func:`_restore_dropout`)."""
+        the seeded context, by :func:`train`)."""
         model.load_state_dict(saved["model"])
         self.optimizer.load_state_dict(saved["optimizer"])
         self.scheduler.load_state_dict(saved["scheduler"])
@@ -654,8 +656,7 @@ def train(
     """
     t_start = time.perf_counter()
     dev = model_device(model)
-    train_set, val_set = _checked_sets(model, train_set, val_set, config)
-    pools = train_set.pools()
+    train_set, val_set, pools = _checked_sets(model, train_set, val_set, config)
     n_images = sum(map(len, pools))
     key = fingerprint(model, train_set, val_set, config.to_dict()) if progress_file else ""
     fmt = memory_format(model, config.channels_last)

@@ -71,8 +71,10 @@ def test_installed_entry_points_are_found_and_checked(monkeypatch):
     with pytest.raises(PluginError, match="whose name is 'other'; they must agree"):
         Registry("widget", "semial.test-widgets", base=Base).names()
     points[:] = [EntryPoint("gone", "no_such_module:Thing", "semial.test-widgets")]
-    with pytest.raises(PluginError, match="entry point 'no_such_module:Thing'.*cannot be loaded"):
-        Registry("widget", "semial.test-widgets", base=Base).get("gone")
+    broken = Registry("widget", "semial.test-widgets", base=Base)
+    for _ in range(2):  # named every time, not once and then forgotten
+        with pytest.raises(PluginError, match="entry point 'no_such_module:Thing'.*cannot be"):
+            broken.get("gone")
 
 
 def test_semials_own_registries_hold_their_plug_ins():

@@ -32,12 +32,11 @@ def old_config() -> tuple[dict, CampaignConfig]:
         retrain_frozen_blocks=section["frozen_blocks"],
         device="cuda",
     )
-    flat["retraining"] = {
-        k: v
-        for k, v in section.items()
-        if k not in ("start", "steps", "schedule", "validate_every", "patience")
-        and k not in ("class_weighting", "frozen_blocks")
-    }
+    moved = {
+        "start", "steps", "schedule", "validate_every", "patience", "class_weighting",
+        "frozen_blocks",
+    }  # fmt: skip
+    flat["retraining"] = {k: v for k, v in section.items() if k not in moved}
     del flat["labelling"]["self_pseudo"]
     return flat, then
 
