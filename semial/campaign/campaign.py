@@ -157,6 +157,7 @@ def retrain_config(config: CampaignConfig, seed: int) -> TrainConfig:
         budget_passes=r.budget_passes,
         patience=r.patience,
         schedule=r.schedule,
+        keep=r.keep,
         class_weighting=r.class_weighting,
         frozen_blocks=r.frozen_blocks,
         image_size=None,

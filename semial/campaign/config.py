@@ -149,6 +149,10 @@ class RetrainingConfig:
     patience: Annotated[int, Field(ge=1)] = 6
     """Stop after this many validations without a better validation mIoU (the best weights
     are kept): re-training runs to convergence, not to a step count."""
+    keep: Literal["best", "last_plateau"] = "best"
+    """Whose weights a re-training keeps: ``best``, the best validation of the whole run
+    (the reference), or ``last_plateau``, the best since the plateau schedule's last rate
+    drop (``TrainConfig.keep``: a peak-rate model has not converged)."""
     class_weighting: Literal["none", "inverse_sqrt"] = "none"
     """Per-class pixel weights of the loss: ``none`` (the reference) or ``inverse_sqrt``
     (rare classes weigh more; see ``TrainConfig.class_weighting``)."""

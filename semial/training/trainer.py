@@ -6,7 +6,8 @@ optimizer steps the run is planned for (epochs x steps per epoch), or a plateau 
 the last plateau: training to convergence whatever the step budget); weight decay
 (1 - p) / (2 N) for dropout p and N training images (the MC-dropout prior); batches that mix
 human and pseudo samples at a fixed ratio; a per-source pixel weight in a cross entropy that
-ignores label 255; early stopping on validation mIoU, restoring the best weights.
+ignores label 255; early stopping on validation mIoU, restoring the best weights (of the whole run, or of the
+last plateau: ``TrainConfig.keep``).
 
 Retraining from the pre-trained checkpoint (the reference) and fine-tuning are the same
 call: ``train`` updates the model it is given in place, so pass a fresh copy loaded from the
@@ -30,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -115,6 +116,16 @@ class TrainConfig:
     """Plateau: the learning rate's factor at each drop."""
     plateau_drops: int = 2
     """Plateau: drops of the learning rate before the final plateau ends the run."""
+    keep: Literal["best", "last_plateau"] = "best"
+    """Which validation's weights the model keeps: ``best``, the best validation of the
+    whole run (the reference); ``last_plateau``, the best since the last learning-rate drop
+    (plateau schedule; the same as ``best`` for one-cycle and for a run cut by its budget
+    before any drop). A model of the peak rate has not converged, and on a few validation
+    views one lucky peak-rate validation can beat every converged one (the world gate's
+    layout b, spread 40, training seed 2: validation 0.61 at the peak rate, kept, test 0.527
+    against 0.656 at seed 1). Patience counts against the whole run's best either way, so
+    both rules choose from the same run, and :attr:`TrainResult.run_best_state` holds the
+    other rule's weights to compare them."""
     weight_decay: float | None = None
     """AdamW weight decay; None: (1 - p) / (2 N), dropout p, N training images."""
     human_weight: float = 1.0
@@ -179,6 +190,8 @@ class TrainConfig:
             )
         if self.schedule not in ("one_cycle", "plateau"):
             raise ValueError(f"schedule must be one_cycle or plateau, got {self.schedule!r}")
+        if self.keep not in ("best", "last_plateau"):
+            raise ValueError(f"keep must be best or last_plateau, got {self.keep!r}")
         if self.warmup_steps < 0 or self.plateau_drops < 0 or not 0 < self.plateau_factor < 1:
             raise ValueError(
                 "need warmup_steps >= 0, plateau_drops >= 0 and 0 < plateau_factor < 1, got "
@@ -218,7 +231,8 @@ class EpochRecord:
 @dataclass(frozen=True)
 class TrainResult:
     best_epoch: int
-    """Epoch whose weights the model holds now (the last one without a validation set)."""
+    """Epoch whose weights the model holds now (the last one without a validation set;
+    with ``TrainConfig.keep = "last_plateau"`` the best since the last rate drop)."""
     best_val_miou: float
     """Validation mIoU of those weights (NaN without a validation set)."""
     epochs_run: int
@@ -236,11 +250,21 @@ class TrainResult:
     file (0: trained from the start)."""
     resumed_seconds: float = 0.0
     """Wall seconds of training those earlier calls spent, as their progress file says."""
+    run_best_epoch: int = -1
+    """Epoch of the whole run's best validation (``best_epoch`` under ``keep = "best"``;
+    -1 without a validation set)."""
+    run_best_state: dict | None = field(default=None, repr=False, compare=False)
+    """With ``keep = "last_plateau"``, the weights of the whole run's best validation where
+    they are not the ones kept (what ``keep = "best"`` would have kept, from the same run);
+    None otherwise."""
 
     def to_dict(self) -> dict:
-        """Plain data for checkpoint metadata and run tables (per-step lrs left out)."""
-        data = asdict(self)
+        """Plain data for checkpoint metadata and run tables (per-step lrs and the other
+        rule's weights left out)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
         data.pop("lrs")
+        data.pop("run_best_state")
+        data["history"] = [asdict(record) for record in self.history]
         return data
 
 
@@ -481,6 +505,10 @@ class _Loop:
     """Plateau schedule: learning-rate drops so far."""
     best_state: dict | None = None
     """The weights of the best validation so far."""
+    plateau_start: int = 0
+    """``keep = "last_plateau"``: the first epoch after the last rate drop."""
+    plateau_state: dict | None = None
+    """``keep = "last_plateau"``: the weights of the best validation since that epoch."""
     lrs: list[float] = field(default_factory=list)
     """The learning rate of every step so far."""
     history: list[EpochRecord] = field(default_factory=list)
@@ -505,6 +533,7 @@ class _Loop:
             ],
             "drops": self.drops,
             "best_state": self.best_state,
+            "plateau": [self.plateau_start, self.plateau_state],
             "lrs": self.lrs,
             "history": [asdict(record) for record in self.history],
             "seconds": seconds,
@@ -527,7 +556,31 @@ class _Loop:
             saved["best_state"],
             list(saved["lrs"]),
         )
+        self.plateau_start, self.plateau_state = saved["plateau"]
         self.history = [EpochRecord(**record) for record in saved["history"]]
+
+    def plateau_best(self) -> tuple[int, float]:
+        """(epoch, validation mIoU) of the best validation since ``plateau_start``; (-1,
+        -inf) while it has none that is not NaN."""
+        best = (-1, -math.inf)
+        for record in self.history[self.plateau_start :]:
+            if record.val_miou > best[1]:
+                best = (record.epoch, record.val_miou)
+        return best
+
+    def track(self, model: ERFNet, miou: float, keep: str) -> None:
+        """Keep the weights of a validation (``miou``, not yet in ``history``) that beats
+        the whole run's best or, with ``keep = "last_plateau"``, the plateau's."""
+        state = None
+        if self.stopper.update(miou):
+            state = self.best_state = _cloned(model)
+        if keep == "last_plateau" and miou > self.plateau_best()[1]:
+            self.plateau_state = state if state is not None else _cloned(model)
+
+
+def _cloned(model: ERFNet) -> dict:
+    """A copy of the model's weights that later steps do not change."""
+    return {k: v.detach().clone() for k, v in model.state_dict().items()}
 
 
 def _new_loop(
@@ -620,6 +673,7 @@ def _after_validation(loop: _Loop, config: TrainConfig, epoch: int, validated: b
         for group in loop.optimizer.param_groups:
             group["lr"] *= config.plateau_factor
         loop.stopper.bad = 0
+        loop.plateau_start, loop.plateau_state = epoch + 1, None
     return False
 
 
@@ -649,7 +703,8 @@ def train(
 
     Runs on the model's device (move the model there first, e.g. ``load_checkpoint(...,
     device=...)``). With a validation set, the weights of the epoch with the best
-    validation mIoU are restored at the end and training stops after ``patience`` epochs
+    validation mIoU (``TrainConfig.keep``: of the run or of its last plateau) are restored
+    at the end and training stops after ``patience`` epochs
     without improvement (counted after the warm-up, see ``warmup_without_stopping``). The same
     config (seed), data and device give the same weights.
     A non-finite loss raises ``FloatingPointError`` at the end of its epoch.
@@ -716,8 +771,7 @@ def train(
                     model, val_batches, autocast=config.autocast, channels_last=config.channels_last
                 )
                 miou = mean_iou(conf)
-                if loop.stopper.update(miou):
-                    loop.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                loop.track(model, miou, config.keep)
             loop.history.append(EpochRecord(epoch, mean_loss, miou, loop.lrs[-1]))
             if on_epoch is not None:
                 on_epoch(loop.history[-1], total_steps)
@@ -734,12 +788,19 @@ def train(
     model.eval()
     for module in frozen:
         module.requires_grad_(True)
-    if loop.best_state is not None:
-        model.load_state_dict(loop.best_state)
     has_best = val_set is not None and loop.best_state is not None
+    kept_epoch, kept_miou = loop.stopper.best_index, loop.stopper.best
+    run_best_state = None
+    if config.keep == "last_plateau" and loop.plateau_state is not None:
+        kept_epoch, kept_miou = loop.plateau_best()
+        if kept_epoch != loop.stopper.best_index:
+            run_best_state = loop.best_state
+        model.load_state_dict(loop.plateau_state)
+    elif loop.best_state is not None:
+        model.load_state_dict(loop.best_state)
     return TrainResult(
-        best_epoch=loop.stopper.best_index if has_best else len(loop.history) - 1,
-        best_val_miou=loop.stopper.best if has_best else float("nan"),
+        best_epoch=kept_epoch if has_best else len(loop.history) - 1,
+        best_val_miou=kept_miou if has_best else float("nan"),
         epochs_run=len(loop.history),
         steps=len(loop.lrs),
         total_steps=total_steps,
@@ -749,4 +810,6 @@ def train(
         history=tuple(loop.history),
         resumed_steps=resumed_steps,
         resumed_seconds=resumed_seconds,
+        run_best_epoch=loop.stopper.best_index if has_best else -1,
+        run_best_state=run_best_state,
     )

@@ -3,6 +3,7 @@ ends with the weights of the uninterrupted training; a foreign or damaged file i
 resumed from."""
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -64,7 +65,11 @@ def _weights(model):
     return {k: v.clone() for k, v in model.state_dict().items()}
 
 
-@pytest.mark.parametrize("config", [PLATEAU, ONE_CYCLE], ids=["plateau", "one_cycle"])
+@pytest.mark.parametrize(
+    "config",
+    [PLATEAU, replace(PLATEAU, keep="last_plateau"), ONE_CYCLE],
+    ids=["plateau", "plateau_last", "one_cycle"],
+)
 def test_a_training_cut_off_goes_on_to_the_uninterrupted_weights(tmp_path, config):
     whole = NET.build(seed=0)
     expected = train(whole, DATA, VAL, config, progress=False)

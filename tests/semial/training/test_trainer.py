@@ -302,6 +302,81 @@ def test_plateau_schedule_drops_the_rate_at_each_plateau_and_stops_after_the_las
     assert [h.lr for h in result.history] == pytest.approx(expected, rel=1e-9)
 
 
+def _scripted_validation(monkeypatch, scores):
+    """Make the trainer's validation return ``scores`` one after another."""
+    from semial.training import trainer
+
+    values = iter(scores)
+    monkeypatch.setattr(trainer, "mean_iou", lambda conf: next(values))
+
+
+@pytest.mark.parametrize("keep", ["best", "last_plateau"])
+def test_keep_chooses_among_the_whole_run_or_the_last_plateau(monkeypatch, keep):
+    # A lucky validation at the peak rate (0.9, epoch 1) beats every one after the drop
+    # (epochs 4-5); patience 2 drops the rate after epoch 3 and stops after epoch 5.
+    scores = [0.3, 0.9, 0.5, 0.4, 0.6, 0.7]
+    data = LabelledSet(_halves(4, 0))
+    val = LabelledSet(_halves(2, 1))
+    cfg = TrainConfig(
+        schedule="plateau",
+        epochs=20,
+        steps_per_epoch=1,
+        lr=1e-3,
+        max_lr=1e-2,
+        warmup_steps=0,
+        patience=2,
+        plateau_drops=1,
+        keep=keep,
+        seed=0,
+    )
+    _scripted_validation(monkeypatch, scores)
+    model = NET.build(seed=0)
+    result = train(model, data, val, cfg, progress=False)
+    assert result.epochs_run == 6 and [h.val_miou for h in result.history] == scores
+    assert result.history[4].lr == pytest.approx(1e-3)  # the drop came after epoch 3
+    assert result.run_best_epoch == 1
+    if keep == "best":
+        assert (result.best_epoch, result.best_val_miou) == (1, 0.9)
+        assert result.run_best_state is None
+        return
+    assert (result.best_epoch, result.best_val_miou) == (5, 0.7)
+    # the same run under keep="best" kept what run_best_state holds, and other weights
+    _scripted_validation(monkeypatch, scores)
+    other = NET.build(seed=0)
+    train(other, data, val, replace(cfg, keep="best"), progress=False)
+    held, kept, best = result.run_best_state, model.state_dict(), other.state_dict()
+    assert all(torch.equal(held[k], best[k]) for k in best)
+    assert not all(torch.equal(kept[k], best[k]) for k in best)
+    assert "run_best_state" not in result.to_dict()
+
+
+def test_keep_last_plateau_is_the_run_best_when_the_plateau_holds_it(monkeypatch):
+    scores = [0.3, 0.5, 0.4, 0.45, 0.8, 0.6, 0.7]  # the best (0.8) after the drop
+    _scripted_validation(monkeypatch, scores)
+    cfg = TrainConfig(
+        schedule="plateau",
+        epochs=20,
+        steps_per_epoch=1,
+        warmup_steps=0,
+        patience=2,
+        plateau_drops=1,
+        keep="last_plateau",
+        seed=0,
+    )
+    result = train(
+        NET.build(seed=0), LabelledSet(_halves(4, 0)), LabelledSet(_halves(2, 1)), cfg,
+        progress=False,
+    )
+    assert result.epochs_run == 7
+    assert (result.best_epoch, result.run_best_epoch, result.best_val_miou) == (4, 4, 0.8)
+    assert result.run_best_state is None  # kept: nothing else to hold
+
+
+def test_keep_must_be_a_known_rule():
+    with pytest.raises(ValueError, match="keep must be best or last_plateau"):
+        TrainConfig(keep="latest")
+
+
 def test_plateau_schedule_learns_and_stops_at_its_budget_at_the_latest():
     model = NET.build(seed=0)
     data = LabelledSet(_halves(6, 0) + _halves(2, 1, SOURCE_PSEUDO))
