@@ -34,6 +34,15 @@ to tell the network's capacity apart from
 the world's: if it gains much over the study network at 320 views, the study network is
 what saturates.
 
+``--seeds K`` runs the cells of the two terms at training seeds 1..K (spread 320, in no
+term, stays at 1 and 2). Every row scores the kept weights (``miou``, by the run's
+``retraining.keep``) and, with ``--set retraining.keep=last_plateau``, the whole run's best
+as well (``miou_run_best``): both rules from one training, paired (the schedule does not
+depend on the rule). ``--carry EARLIER.jsonl`` copies the rows of an earlier gate of the
+same world and settings in which both rules keep the same epoch (their history says so),
+marked ``carried_from``; the others run again, and each rerun records whether it
+reproduced the earlier row's validation history (``reproduces_carried``).
+
 Resumable: one JSON line per training is appended to ``--out`` as it finishes, and a
 rerun skips the trainings already there, and refuses to add trainings in another
 precision than the file's (``auto`` resolves per machine; ``--set precision=float32``
@@ -58,6 +67,7 @@ import numpy as np
 import torch
 
 from semial.analysis.findings import RETRAINING_NOISE, sample_std
+from semial.analysis.power import paired_interval
 from semial.campaign.campaign import evaluate_model, retrain_config
 from semial.campaign.config import CampaignConfig, campaign_preset, with_overrides
 from semial.campaign.seeds import HOLDOUT_STREAM
@@ -141,15 +151,19 @@ def clustered_poses(world: World, config: CampaignConfig, n: int) -> np.ndarray:
     return np.stack([camera_pose(x, y, h) for (x, y), h in zip(xy, z, strict=True)])
 
 
-def trainings(capacity: bool, capacity_200: bool = False) -> list[dict]:
+def trainings(capacity: bool, capacity_200: bool = False, seeds: int | None = None) -> list[dict]:
     """Every training of the gate as (variant, images, train_seed, model) keys, in the order
-    they run: the gate's terms (spread 40 and 160, clustered 40) before spread 320."""
+    they run: the gate's terms (spread 40 and 160, clustered 40; at training seeds 1 to
+    ``seeds``; None: ``TRAIN_SEEDS``) before spread 320 (at ``TRAIN_SEEDS``)."""
     # The cells of the two gate terms first, then the rest of the curve.
-    cells = [("spread", n) for n in SPREAD_SIZES[:2]] + [("clustered", n) for n in CLUSTERED_SIZES]
-    cells += [("spread", n) for n in SPREAD_SIZES[2:]]
+    terms = [("spread", n) for n in SPREAD_SIZES[:2]] + [("clustered", n) for n in CLUSTERED_SIZES]
+    term_seeds = TRAIN_SEEDS if seeds is None else tuple(range(1, seeds + 1))
     out = [
-        dict(variant=v, images=n, train_seed=s, model="study")
-        for v, n in cells
+        dict(variant=v, images=n, train_seed=s, model="study") for v, n in terms for s in term_seeds
+    ]
+    out += [
+        dict(variant="spread", images=n, train_seed=s, model="study")
+        for n in SPREAD_SIZES[2:]
         for s in TRAIN_SEEDS
     ]
     if capacity:
@@ -184,6 +198,12 @@ def mean_of(rows: list[dict], variant: str, images: int) -> tuple[float, float, 
     return float(np.mean(values)), float(sample_std(np.array(values))), len(values)
 
 
+def scored(rows: list[dict], score: str) -> list[dict]:
+    """``rows`` with ``miou`` replaced by their ``score`` (``miou``: the kept weights;
+    ``miou_run_best``: the whole run's best, where the row has it)."""
+    return [dict(r, miou=r.get(score, r["miou"])) for r in rows]
+
+
 def verdict(rows: list[dict]) -> dict:
     """The two gate terms, each with its threshold and whether it is met; ``passes`` None
     while a term lacks its runs."""
@@ -196,6 +216,107 @@ def verdict(rows: list[dict]) -> dict:
     out = {name: (value, least, value >= least) for name, (value, least) in terms.items()}
     measured = all(np.isfinite(v) for v, _, _ in out.values())
     return {"terms": out, "passes": all(ok for _, _, ok in out.values()) if measured else None}
+
+
+def paired_terms(rows: list[dict]) -> dict:
+    """Each gate term paired by training seed (the same views at both sizes or kinds): its
+    mean difference with the 95 % t interval over the seeds both cells have."""
+
+    def by_seed(variant: str, n: int) -> dict[int, float]:
+        return {
+            r["train_seed"]: r["miou"]
+            for r in rows
+            if (r["variant"], r["images"], r["model"]) == (variant, n, "study")
+        }
+
+    pairs = {
+        "more data pays": (by_seed("spread", 160), by_seed("spread", 40)),
+        "place matters": (by_seed("spread", 40), by_seed("clustered", 40)),
+    }
+    return {
+        name: paired_interval(np.array([hi[k] - lo[k] for k in sorted(hi.keys() & lo.keys())]))
+        for name, (hi, lo) in pairs.items()
+    }
+
+
+def last_plateau_start(history: list) -> int:
+    """Index of the first validation after the last learning-rate drop of a row's
+    ``history`` ([val mIoU, lr] per validation); 0 without a drop."""
+    start = 0
+    for i in range(1, len(history)):
+        if history[i][1] < history[i - 1][1] * 0.5:  # a drop (the warm-up only rises)
+            start = i
+    return start
+
+
+def kept_epochs(history: list) -> tuple[int, int]:
+    """(whole run's best, last plateau's best) validation index of a row's ``history``:
+    the first of equal maxima, as the trainer keeps them."""
+    values = [v for v, _ in history]
+    start = last_plateau_start(history)
+    best = max(range(len(values)), key=lambda i: (values[i], -i))
+    plateau = max(range(start, len(values)), key=lambda i: (values[i], -i))
+    return best, plateau
+
+
+def carried(earlier: list[dict], config: CampaignConfig, sets: list[str]) -> list[dict]:
+    """The rows of an earlier gate that this one would record alike: the same world,
+    settings (but ``retraining.keep``) and precision, and both keep rules keeping the
+    same epoch; each marked with the commit it ran at (``carried_from``)."""
+    keep_set = [x for x in sets if x.split("=")[0].strip() != "retraining.keep"]
+    out = []
+    for row in earlier:
+        same = (row["scene"], row["test_scene"], row["precision"], row["sets"]) == (
+            config.scene,
+            config.evaluation.scene,
+            config.precision,
+            keep_set,
+        )
+        if row.get("keep", "best") != "best" or not same:
+            continue
+        best, plateau = kept_epochs(row["history"])
+        if row["model"] == "study" and best == plateau:
+            out.append(
+                dict(
+                    row,
+                    sets=sets,
+                    keep=config.retraining.keep,
+                    kept_epoch=plateau,
+                    run_best_epoch=best,
+                    miou_run_best=row["miou"],
+                    iou_run_best=row["iou"],
+                    carried_from=row["commit"],
+                )
+            )
+    return out
+
+
+def rule_comparison(rows: list[dict]) -> list[str]:
+    """Markdown lines: the trainings where the two keep rules kept different epochs, each
+    paired difference ``last_plateau - best`` in test mIoU and their mean with its 95 %
+    interval (the world page's adoption rule reads it, leaving out the case that
+    suggested the rule: layout b, spread 40, seed 2)."""
+    differ = [r for r in rows if "miou_run_best" in r and r["kept_epoch"] != r["run_best_epoch"]]
+    if not differ:
+        return []
+    lines = [
+        "",
+        f"The two keep rules keep different epochs in {len(differ)} of "
+        f"{sum('miou_run_best' in r for r in rows)} trainings (test mIoU; validation index "
+        "of the kept weights):",
+        "",
+        "| views | N | seed | last_plateau | best | difference |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in sorted(differ, key=key_of):
+        lines.append(
+            f"| {r['variant']} | {r['images']} | {r['train_seed']} | {r['miou']:.3f} "
+            f"({r['kept_epoch']}) | {r['miou_run_best']:.3f} ({r['run_best_epoch']}) | "
+            f"{r['miou'] - r['miou_run_best']:+.3f} |"
+        )
+    ci = paired_interval(np.array([r["miou"] - r["miou_run_best"] for r in differ]))
+    lines += ["", f"Mean difference {ci.mean:+.3f} [{ci.low:+.3f}, {ci.high:+.3f}] ({ci.n})."]
+    return lines
 
 
 def markdown(rows: list[dict], world: str) -> str:
@@ -228,6 +349,15 @@ def markdown(rows: list[dict], world: str) -> str:
         lines.append(f"| {name} | {shown} | {least:.2f} | {'yes' if ok else 'no'} |")
     result = {None: "not decided yet", True: "passes", False: "fails"}[v["passes"]]
     lines += ["", f"The world **{result}** the gate (re-training noise {RETRAINING_NOISE})."]
+    lines += ["", "Paired by training seed, 95 % t intervals:", ""]
+    for name, ci in paired_terms(rows).items():
+        lines.append(f"- {name}: {ci.mean:+.3f} [{ci.low:+.3f}, {ci.high:+.3f}] ({ci.n} seeds)")
+    if any("miou_run_best" in r for r in rows):
+        other = verdict(scored(rows, "miou_run_best"))
+        shown = ", ".join(f"{value:+.3f}" for value, _, _ in other["terms"].values())
+        result = {None: "not decided yet", True: "passes", False: "fails"}[other["passes"]]
+        lines += ["", f"Under `keep = best` (each run's best): terms {shown}; it {result}."]
+        lines += rule_comparison(rows)
     per_class = [r for r in rows if r["model"] == "study"]
     if per_class and "class_names" in per_class[0]:
         names = per_class[0]["class_names"]
@@ -288,6 +418,10 @@ def run_training(
     result = train(model, data, validation, train_config, progress_file=progress_file)
     trained = time.perf_counter()
     scores = evaluate_model(config, world, model)
+    run_best = scores
+    if result.run_best_state is not None:  # keep = last_plateau kept other weights
+        model.load_state_dict(result.run_best_state)
+        run_best = evaluate_model(config, world, model)
     return dict(
         job,
         scene=config.scene,
@@ -307,6 +441,11 @@ def run_training(
         miou=round(scores["miou"], 4),
         accuracy=round(scores["accuracy"], 4),
         iou=[None if v != v else round(v, 4) for v in scores["iou"]],
+        keep=train_config.keep,
+        kept_epoch=result.best_epoch,
+        run_best_epoch=result.run_best_epoch,
+        miou_run_best=round(run_best["miou"], 4),
+        iou_run_best=[None if v != v else round(v, 4) for v in run_best["iou"]],
         class_names=list(world.scene.classes.names),
         test_images=len(world.test_rgb),
         validation=config.validation,
@@ -321,11 +460,27 @@ def run_training(
 
 
 def run_trainings(
-    jobs: list[dict], config: CampaignConfig, out: Path, preset: str, sets: list[str]
+    jobs: list[dict],
+    config: CampaignConfig,
+    out: Path,
+    preset: str,
+    sets: list[str],
+    carry: Path | None = None,
 ) -> list[dict]:
     """Run the ``jobs`` not yet in ``out`` (one JSON line each, appended as it finishes);
-    returns every row of ``out``. Refuses to mix precisions (``check_precision``)."""
+    returns every row of ``out``. Refuses to mix precisions (``check_precision``). With
+    ``carry``, the rows of that earlier gate that ``carried`` takes are written first, and a
+    rerun of one it does not take records whether it reproduced it."""
     out.parent.mkdir(parents=True, exist_ok=True)
+    earlier = {key_of(r): r for r in read_rows(carry)} if carry else {}
+    rows = read_rows(out)
+    done = {key_of(r) for r in rows}
+    wanted = {key_of(t) for t in jobs}
+    taken = [r for r in carried(list(earlier.values()), config, sets) if key_of(r) in wanted]
+    with out.open("a") as f:
+        for row in taken:
+            if key_of(row) not in done:
+                f.write(json.dumps(row) + "\n")
     rows = read_rows(out)
     done = {key_of(r) for r in rows}
     todo = [t for t in jobs if key_of(t) not in done]
@@ -336,6 +491,8 @@ def run_trainings(
             cfg = config if job["model"] == "study" else capacity_config(config, job["model"])
             worlds[job["model"]] = (cfg, World(cfg))
         row = run_training(job, *worlds[job["model"]], preset, sets)
+        if key_of(job) in earlier:  # run again: the same run as before, or every row is
+            row["reproduces_carried"] = row["history"] == earlier[key_of(job)]["history"]
         print(json.dumps(row), flush=True)
         with out.open("a") as f:
             f.write(json.dumps(row) + "\n")
@@ -350,13 +507,23 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="JSON-lines file to append to")
     parser.add_argument("--capacity", action="store_true", help="add the full-width run")
     parser.add_argument(
+        "--seeds", type=int, default=None, help="training seeds of the terms' cells (1..K)"
+    )
+    parser.add_argument(
+        "--carry", type=Path, default=None, help="an earlier gate.jsonl whose rows to reuse"
+    )
+    parser.add_argument(
         "--capacity-200", action="store_true", help="add the full-width runs at 200 px"
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = gate_config(args.preset, parse_sets(args.set))
-    jobs = trainings(args.capacity, args.capacity_200)
-    rows = run_trainings(jobs, config, args.out, args.preset, args.set)
+    if args.seeds is not None and args.seeds < 1:
+        raise SystemExit(f"--seeds must be >= 1, got {args.seeds}")
+    if args.carry is not None and not args.carry.is_file():
+        raise SystemExit(f"--carry {args.carry}: no such file")
+    jobs = trainings(args.capacity, args.capacity_200, args.seeds)
+    rows = run_trainings(jobs, config, args.out, args.preset, args.set, args.carry)
     if rows:
         (args.out.parent / "gate.md").write_text(markdown(rows, config.scene))
         print(markdown(rows, config.scene))

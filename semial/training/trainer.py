@@ -6,8 +6,8 @@ optimizer steps the run is planned for (epochs x steps per epoch), or a plateau 
 the last plateau: training to convergence whatever the step budget); weight decay
 (1 - p) / (2 N) for dropout p and N training images (the MC-dropout prior); batches that mix
 human and pseudo samples at a fixed ratio; a per-source pixel weight in a cross entropy that
-ignores label 255; early stopping on validation mIoU, restoring the best weights (of the whole run, or of the
-last plateau: ``TrainConfig.keep``).
+ignores label 255; early stopping on validation mIoU, restoring the best weights (of the
+whole run, or of its last plateau: ``TrainConfig.keep``).
 
 Retraining from the pre-trained checkpoint (the reference) and fine-tuning are the same
 call: ``train`` updates the model it is given in place, so pass a fresh copy loaded from the

@@ -87,6 +87,9 @@ def test_a_tiny_gate_runs_every_training_once_and_resumes(tmp_path, monkeypatch,
     for r in rows:
         assert 0 < r["miou"] <= 1 and 0 < r["steps"] <= 20 and r["validation_images"] == 4
         assert r["scene"] == "smoke" and len(r["iou"]) == len(r["class_names"]) == 6
+        # keep = best: the kept weights are the run's best, scored once
+        assert r["keep"] == "best" and r["kept_epoch"] == r["run_best_epoch"] >= 0
+        assert r["miou_run_best"] == r["miou"]
     # smoke's test area is then the eastern strip of 54 x 120 m; 96 px views at 25 m cover
     # 50 m: one column of 2 non-overlapping tiles
     assert rows[0]["test_images"] == 2
@@ -143,3 +146,72 @@ def test_held_out_validation_takes_a_share_of_the_views_and_never_trains_on_it(m
     assert row["validation_pixels"] == sum(int((s.labels != 255).sum()) for s in validation)
     assert row["passes"] == round(row["steps"] * 8 / 6, 1)  # passes over the 6 it trained on
     assert len(row["history"]) * row["validate_every"] == row["steps"]  # one per validation
+
+
+def test_four_seeds_in_the_terms_cells_and_two_in_spread_320():
+    keys = [gate.key_of(t) for t in gate.trainings(capacity=False, seeds=4)]
+    assert len(keys) == 3 * 4 + 2
+    assert [k[2] for k in keys[:4]] == [1, 2, 3, 4] and keys[:4][0][:2] == ("spread", 40)
+    assert keys[-2:] == [("spread", 320, 1, "study"), ("spread", 320, 2, "study")]
+
+
+def test_kept_epochs_read_from_a_history():
+    # rate 3e-3 (validations 0-3), a drop, 3e-4 (4-5), a drop, 3e-5 (6-7)
+    lrs = [1e-3, 3e-3, 3e-3, 3e-3, 3e-4, 3e-4, 3e-5, 3e-5]
+    peak = [[v, lr] for v, lr in zip([0.3, 0.9, 0.5, 0.4, 0.6, 0.7, 0.65, 0.7], lrs, strict=True)]
+    assert gate.last_plateau_start(peak) == 6
+    assert gate.kept_epochs(peak) == (1, 7)  # the run's best at the peak rate; the plateau's
+    late = [[v, lr] for v, lr in zip([0.3, 0.5, 0.4, 0.4, 0.6, 0.7, 0.8, 0.8], lrs, strict=True)]
+    assert gate.kept_epochs(late) == (6, 6)  # the first of equal maxima
+    assert gate.last_plateau_start([[0.1, 1e-3], [0.2, 2e-3]]) == 0  # the warm-up rises
+
+
+def test_carried_rows_are_those_both_rules_keep_alike():
+    config = gate.gate_config("smoke", {"retraining": {"keep": "last_plateau"}})
+    lrs = [3e-3, 3e-3, 3e-4, 3e-4]
+    base = dict(
+        variant="spread",
+        images=40,
+        model="study",
+        scene="smoke",
+        precision=config.precision,
+        test_scene=config.evaluation.scene,
+        sets=["precision=float32"],
+        commit="abc",
+        miou=0.6,
+        iou=[0.6],
+    )
+
+    def history(values):
+        return [[v, lr] for v, lr in zip(values, lrs, strict=True)]
+
+    alike = dict(base, train_seed=1, history=history([0.3, 0.5, 0.6, 0.55]))
+    differ = dict(base, train_seed=2, history=history([0.3, 0.7, 0.6, 0.55]))
+    other = dict(alike, train_seed=3, sets=["precision=float32", "scene=places-b"])
+    sets = ["precision=float32", "retraining.keep=last_plateau"]
+    rows = gate.carried([alike, differ, other], config, sets)
+    assert [r["train_seed"] for r in rows] == [1]  # differ runs again; other is another world
+    row = rows[0]
+    assert (row["kept_epoch"], row["run_best_epoch"], row["miou_run_best"]) == (2, 2, 0.6)
+    assert row["carried_from"] == "abc" and row["keep"] == "last_plateau" and row["sets"] == sets
+
+
+def test_paired_terms_and_the_rule_comparison_in_the_table():
+    rows = rows_of(
+        {
+            ("spread", 40): [0.60, 0.64, 0.62],
+            ("spread", 160): [0.66, 0.69, 0.70],
+            ("clustered", 40): [0.55, 0.60, 0.58],
+        }
+    )
+    terms = gate.paired_terms(rows)
+    assert terms["more data pays"].mean == pytest.approx((0.06 + 0.05 + 0.08) / 3)
+    assert terms["place matters"].n == 3 and terms["place matters"].low < 0.05 - 1e-9
+    for r in rows:
+        r.update(kept_epoch=5, run_best_epoch=5, miou_run_best=r["miou"])
+    rows[0].update(run_best_epoch=2, miou_run_best=0.55)  # the other rule: 0.05 lower
+    text = gate.markdown(rows, "tiny")
+    assert "keep different epochs in 1 of 9 trainings" in text
+    assert "| spread | 40 | 1 | 0.600 (5) | 0.550 (2) | +0.050 |" in text
+    assert "Under `keep = best` (each run's best): terms +0.080, +0.027; it fails." in text
+    assert "- more data pays: +0.063 [" in text

@@ -364,7 +364,10 @@ def test_keep_last_plateau_is_the_run_best_when_the_plateau_holds_it(monkeypatch
         seed=0,
     )
     result = train(
-        NET.build(seed=0), LabelledSet(_halves(4, 0)), LabelledSet(_halves(2, 1)), cfg,
+        NET.build(seed=0),
+        LabelledSet(_halves(4, 0)),
+        LabelledSet(_halves(2, 1)),
+        cfg,
         progress=False,
     )
     assert result.epochs_run == 7
