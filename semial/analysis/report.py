@@ -165,11 +165,9 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
         n = min(len(r.rows) for r in members)
         table = {}
         per_seed = {}
-        for key in _AGGREGATED:
+        for key in (*_AGGREGATED, "own_miou"):
             # Runs written before a column existed give NaN for it.
-            values = np.array(
-                [[r.rows[m].get(key, np.nan) for m in range(n)] for r in members], float
-            )
+            values = np.array([[_value(r.rows[m], key) for m in range(n)] for r in members], float)
             per_seed[key] = values
             table[key] = values.mean(0)
             table[key + "_std"] = sample_std(values, axis=0)
@@ -185,12 +183,27 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
             human_clicks=per_seed["human_clicks"],
             human_seconds=per_seed["human_seconds"],
         )
+        table["evaluated"] = np.array(  # (M,) missions whose mIoU is re-trainings' mean
+            [any(r.rows[m].get("eval_miou") is not None for r in members) for m in range(n)]
+        )
         table["mission"] = np.arange(n, dtype=float) + 1
         table["lengths"] = {r.root.name: len(r.rows) for r in members}
         table["group"], table["setting"] = members[0].group, members[0].setting
         table["validation"] = members[0].config.validation
         out[name] = table
     return out
+
+
+def _value(row: dict, key: str) -> float:
+    """A row's figure ``key`` for the report: ``miou`` is the mean over the mission's
+    evaluation re-trainings and its own where it has them (``eval_miou``), ``own_miou``
+    the campaign's own re-training's alone; NaN where the row lacks it."""
+    if key == "own_miou":
+        key = "miou"
+    elif key == "miou" and row.get("eval_miou") is not None:
+        key = "eval_miou"
+    value = row.get(key)
+    return np.nan if value is None else value
 
 
 def _class_ious(row: dict) -> list[float]:
@@ -411,6 +424,7 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
     if cut:
         lines += ["", "Groups whose runs completed different numbers of missions are shown "
                   "to the last mission all of them reached:", *cut]  # fmt: skip
+    lines += _evaluation_table(agg)
     lines += _labels_table(agg)
     lines += _class_table(agg, _class_names(runs))
     for setting in sorted({t["setting"] for t in agg.values()}):
@@ -420,6 +434,27 @@ def _markdown(agg: dict, runs: list[RunRecord]) -> str:
         lines += _comparisons(part)
     lines += _seen_tables(agg, runs) + _run_table(runs) + _mix_table(runs)
     return "\n".join(lines) + "\n"
+
+
+def _evaluation_table(agg: dict) -> list[str]:
+    """Where missions have evaluation re-trainings (``evaluation.retrainings``): the mIoU
+    above is their mean with the campaign's own; this shows the own beside it."""
+    evaluated = [(name, t, m) for name, t in agg.items() for m in np.flatnonzero(t["evaluated"])]
+    if not evaluated:
+        return []
+    lines = [
+        "",
+        "At the missions with evaluation re-trainings, the mIoU above is the mean of each "
+        "run's own re-training and its evaluation re-trainings of the same training set "
+        "(the data, not one training's luck); the campaign's own re-training, which guided "
+        "its next mission, alone:",
+        "",
+        "| planner / strategy | mission | mIoU (mean of re-trainings) | mIoU (own re-training) |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, t, m in evaluated:
+        lines.append(f"| {name} | {m} | {_pm(t, 'miou', m)} | {_pm(t, 'own_miou', m)} |")
+    return lines
 
 
 def _labels_table(agg: dict) -> list[str]:

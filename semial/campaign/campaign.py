@@ -32,6 +32,7 @@ from semial.campaign.seeds import (
     CLICK_STREAM,
     HOLDOUT_STREAM,
     WARMUP_STREAM,
+    evaluation_seed,
     mission_seed,
     seed_stream,
 )
@@ -326,6 +327,9 @@ class _Campaign:
     """The labels of the last re-training's validation set."""
     pseudo_conf: np.ndarray | None = None
     """(K, K) the last training set's pseudo labels against the truth (a measurement)."""
+    trained_on: tuple[LabelledSet, LabelledSet | None] | None = None
+    """The last re-training's training and validation sets (the evaluation re-trainings
+    train on them again)."""
 
     @property
     def config(self) -> CampaignConfig:
@@ -480,10 +484,13 @@ class _Campaign:
                 self.base, num_classes=classes.num_classes, device=self.device
             ).model
         t_train = time.perf_counter()
-        result = train(
-            self.model,
+        self.trained_on = (
             LabelledSet([*train_data, *self.replay]) if self.replay else train_data,
             validation,
+        )
+        result = train(
+            self.model,
+            *self.trained_on,
             retrain_config(config, mission_seed(config.seed, m)),
             progress=self.progress,
             on_epoch=lambda record, total: self.callbacks.on_train_epoch(m, record, total),
@@ -513,6 +520,33 @@ class _Campaign:
                 source=np.stack([s.source for s in train_data]),
             )
         return train_data, result, train_time
+
+    def evaluation_retrainings(self, m: int) -> tuple[list[float] | None, float]:
+        """The test mIoU of each of mission ``m``'s evaluation re-trainings
+        (``evaluation.retrainings`` at ``evaluation.retrain_missions``; None where the
+        mission has none) and their training seconds. The campaign's own model is not
+        touched, and each training keeps a progress file of its own, so a run cut off in
+        one goes on from it."""
+        config = self.config
+        if self.trained_on is None or not config.evaluation.evaluates(m, config.missions):
+            return None, 0.0
+        mious, total_s = [], 0.0
+        for j in range(config.evaluation.retrainings):
+            self.say(
+                f"mission {m}: evaluation re-training {j + 1} of {config.evaluation.retrainings}"
+            )
+            miou, seconds = _evaluation_retraining(
+                config,
+                self.base,
+                self.world,
+                self.device,
+                self.trained_on,
+                evaluation_seed(config.seed, m, j),
+                self.run.evaluation_progress_path(j),
+            )
+            mious.append(miou)
+            total_s += seconds
+        return mious, total_s
 
     def fuse_again(self, m: int, log: MissionLog) -> None:
         """Rebuild the map from every stored image with the new model (the informed
@@ -546,6 +580,7 @@ class _Campaign:
             f"mission {m}: evaluating on {len(self.world.test_rgb)} test images"
         ):
             scores = evaluate_model(config, self.world, self.model)
+        eval_mious, eval_train_time = self.evaluation_retrainings(m)
         labelled = self.strategy.labelled_pixels(train_data, self.human)
         human_images = sum(1 for n in labelled if n) + self.warm["images"]
         human_pixels = sum(labelled) + self.warm["pixels"]
@@ -578,6 +613,13 @@ class _Campaign:
             images=log.num_images,
             iou=[round(v, 5) if v == v else None for v in scores["iou"]],
             pseudo_confusion=None if self.pseudo_conf is None else self.pseudo_conf.tolist(),
+            eval_mious=eval_mious,
+            eval_miou=(
+                None
+                if eval_mious is None
+                else round(float(np.mean([round(scores["miou"], 5), *eval_mious])), 5)
+            ),
+            eval_train_time_s=round(eval_train_time, 2),
         ).to_dict()
         self.run.commit_mission(row)
         self.rows.append(row)
@@ -593,6 +635,27 @@ class _Campaign:
             examples = example_images(config, self.world, self.model)
         self.callbacks.on_mission_end(row, result, examples)
         return row
+
+
+def _evaluation_retraining(
+    config: CampaignConfig,
+    base: Path,
+    world: World,
+    device: torch.device,
+    sets: tuple[LabelledSet, LabelledSet | None],
+    seed: int,
+    progress_file: Path,
+) -> tuple[float, float]:
+    """One evaluation re-training: the pre-trained model ``base`` re-trained on ``sets``
+    (training, validation) at torch seed ``seed``, scored on the test images; returns its
+    test mIoU and the wall seconds of its training (a resumed one's earlier ones too)."""
+    model = load_checkpoint(base, num_classes=world.scene.classes.num_classes, device=device).model
+    t0 = time.perf_counter()
+    result = train(
+        model, *sets, retrain_config(config, seed), progress=False, progress_file=progress_file
+    )
+    seconds = time.perf_counter() - t0 + result.resumed_seconds
+    return round(evaluate_model(config, world, model)["miou"], 5), seconds
 
 
 def _accuracy(conf: np.ndarray | None) -> float | None:

@@ -115,6 +115,29 @@ class EvaluationConfig:
     footprints' class mix on the ground is the area's (``num_images`` and ``random_yaw``
     are then not used). The images' pixel mix still differs: seen at an angle, tall
     objects hide the ground behind them."""
+    retrainings: Annotated[int, Field(ge=0, le=10)] = 0
+    """Evaluation re-trainings: at each mission of ``retrain_missions`` the mission's
+    training set (with the validation set the campaign's own re-training used) is also
+    re-trained from the pre-trained model at this many other training seeds
+    (:func:`semial.campaign.seeds.evaluation_seed`), each scored on the test images; the
+    row's ``eval_miou`` is the mean test mIoU of those and the campaign's own, which scores
+    the data a campaign collected rather than one re-training's luck. The campaign's model,
+    which guides its next mission, is the same with them as without. 0: none."""
+    retrain_missions: Literal["middle_and_last", "last", "every"] = "middle_and_last"
+    """The missions of the evaluation re-trainings: the middle one (``(missions - 1) //
+    2``) and the last, the last only, or every mission."""
+
+    def evaluates(self, mission: int, missions: int) -> bool:
+        """Whether mission ``mission`` (0-based) of ``missions`` has evaluation
+        re-trainings."""
+        if self.retrainings == 0:
+            return False
+        last = mission == missions - 1
+        return {
+            "every": True,
+            "last": last,
+            "middle_and_last": last or mission == (missions - 1) // 2,
+        }[self.retrain_missions]
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -282,6 +305,12 @@ class CampaignConfig:
             raise ConfigError(
                 f"model: unknown model preset {self.model!r}; known: "
                 f"{', '.join(sorted(MODEL_PRESETS))}"
+            )
+        if self.evaluation.retrainings and self.retraining.start != "pretrained":
+            raise ConfigError(
+                "evaluation.retrainings: evaluation re-trainings start from the pre-trained "
+                "model, as the campaign's own must for them to score the same data alike; "
+                'set retraining.start = "pretrained" or evaluation.retrainings = 0'
             )
         lo, hi = self.flight.min_altitude_m, self.flight.max_altitude_m
         for key, value in (

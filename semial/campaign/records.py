@@ -67,6 +67,14 @@ class MissionRow:
     """Test IoU per class of the config's class table (None: absent from the test set)."""
     pseudo_confusion: list[list[int]] | None = _kept()
     """Confusion matrix of the training set's pseudo labels against the truth."""
+    eval_mious: list[float] | None = _kept()
+    """Test mIoU of each evaluation re-training of this mission's training set
+    (``evaluation.retrainings``); None: the mission has none."""
+    eval_miou: float | None = _kept("metrics/eval_miou")
+    """Mean test mIoU of the campaign's own re-training (``miou``) and the evaluation
+    re-trainings: what the report scores the mission by where it is not None."""
+    eval_train_time_s: float = _kept()
+    """Wall seconds of the evaluation re-trainings (0 without)."""
 
     def to_dict(self) -> dict:
         """The row as state.json keeps it."""

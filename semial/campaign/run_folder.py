@@ -361,6 +361,11 @@ class RunFolder:
         off in a re-training goes on from it, not from the re-training's first step."""
         return self.root / "checkpoints" / "training_progress.pt"
 
+    def evaluation_progress_path(self, index: int) -> Path:
+        """Evaluation re-training ``index``'s state in progress (as
+        :attr:`training_progress_path` is the campaign's own re-training's)."""
+        return self.root / "checkpoints" / f"evaluation_progress_{index}.pt"
+
     @property
     def prior_path(self) -> Path:
         """The planners' overview prior (``knowledge.prior = "overview"``), made before

@@ -13,6 +13,7 @@ mission m's held-out images         ``[seed, m, HOLDOUT_STREAM]``
 validation views                    ``[seed, VALIDATION_STREAM]``
 a sequence's memory, deployment i   ``[seed, MEMORY_STREAM, i]``
 MC dropout and re-training (torch)  :func:`mission_seed` (one integer)
+evaluation re-training j (torch)    :func:`evaluation_seed` (one integer)
 ==================================  ==========================================
 """
 
@@ -22,10 +23,12 @@ import numpy as np
 
 __all__ = [
     "CLICK_STREAM",
+    "EVALUATION_STREAM",
     "HOLDOUT_STREAM",
     "MEMORY_STREAM",
     "VALIDATION_STREAM",
     "WARMUP_STREAM",
+    "evaluation_seed",
     "mission_seed",
     "seed_stream",
 ]
@@ -37,6 +40,8 @@ CLICK_STREAM = 30_000
 ``semi``."""
 MEMORY_STREAM = 40_000
 HOLDOUT_STREAM = 50_000
+EVALUATION_STREAM = 60_000
+"""Evaluation re-trainings draw their training seeds from their own stream."""
 """Held-out validation images (``validation = "held_out"``) draw from their own generator,
 so a campaign with dense validation draws what it drew before the setting existed."""
 
@@ -50,3 +55,11 @@ def mission_seed(seed: int, mission: int) -> int:
     """The torch seed of mission ``mission``'s MC dropout and re-training (batch order,
     dropout), distinct per mission and run seed."""
     return seed * 1000 + mission
+
+
+def evaluation_seed(seed: int, mission: int, index: int) -> int:
+    """The torch seed of mission ``mission``'s evaluation re-training ``index`` (0-based):
+    from its own stream, so it is none of the campaign's :func:`mission_seed` values in
+    practice and adding re-trainings changes no other draw."""
+    state = np.random.SeedSequence([seed, mission, EVALUATION_STREAM, index]).generate_state(1)
+    return int(state[0])

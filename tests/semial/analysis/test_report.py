@@ -241,3 +241,22 @@ def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
         "0.500 | 0.100 |" in lines
     )
     assert "## At retraining.steps=30" in lines and "## At retraining.steps=40" in lines
+
+
+def test_missions_with_evaluation_retrainings_are_scored_by_their_mean(tmp_path):
+    import json
+
+    runs = []
+    for seed, (own, extra) in enumerate([(0.50, [0.56, 0.53]), (0.60, [0.57, 0.60])]):
+        root = make_run(tmp_path / f"f{seed}", seed=seed, rows=[(0, 5, 1000, own, 0.5, 0.1)])
+        state = {"missions": [{
+            "mission": 0, "planner": "frontier", "strategy": "semi", "seed": seed,
+            "human_images": 5, "human_pixels": 1000, "miou": own, "accuracy": 0.5, "ece": 0.1,
+            "eval_mious": extra, "eval_miou": round(float(np.mean([own, *extra])), 5),
+        }], "baseline": None}  # fmt: skip
+        (root / "state.json").write_text(json.dumps(state))
+        runs.append(root)
+    text = write_report(runs, tmp_path / "report").read_text()
+    # (0.50 + 0.56 + 0.53) / 3 = 0.53 and (0.60 + 0.57 + 0.60) / 3 = 0.59: mean 0.56
+    assert "| frontier / semi | 0 | 2 | 5.0 | 1000 | - | - | 0.560 ± 0.042 |" in text
+    assert "| frontier / semi | 0 | 0.560 ± 0.042 | 0.550 ± 0.071 |" in text  # own beside it

@@ -356,6 +356,41 @@ def test_a_run_cut_off_in_re_training_goes_on_from_its_progress(smoke_run, tmp_p
     assert "mission 1: re-training went on from step 20" in log
 
 
+def test_evaluation_retrainings_score_the_data_and_leave_the_campaign_as_it_was(
+    smoke_run, tmp_path
+):
+    """Two evaluation re-trainings at the last mission: the row's eval_miou is the mean of
+    the campaign's own test mIoU and theirs, and everything the campaign itself does
+    (metrics.csv, the maps, the checkpoints) is byte for byte the run without them."""
+    import numpy as np
+
+    out_ref, _ = smoke_run
+    out = tmp_path / "evaluated"
+    config = smoke(threads=1, evaluation={"retrainings": 2, "retrain_missions": "last"})
+    run_campaign(config, out, progress=False)
+    assert (out / "metrics.csv").read_bytes() == (out_ref / "metrics.csv").read_bytes()
+    for folder in ("maps", "checkpoints"):
+        names = sorted(p.name for p in (out / folder).iterdir())
+        assert names == sorted(p.name for p in (out_ref / folder).iterdir())
+        if folder == "maps":
+            for name in names:
+                assert (out / folder / name).read_bytes() == (out_ref / folder / name).read_bytes()
+    rows = json.loads((out / "state.json").read_text())["missions"]
+    first, last = rows
+    assert first["eval_mious"] is None and first["eval_miou"] is None
+    assert first["eval_train_time_s"] == 0.0
+    mious = last["eval_mious"]
+    assert len(mious) == 2 and all(0 < v <= 1 for v in mious) and mious[0] != mious[1]
+    assert last["eval_miou"] == pytest.approx(np.mean([last["miou"], *mious]), abs=1e-5)
+    assert last["eval_train_time_s"] > 0
+    assert not list((out / "checkpoints").glob("evaluation_progress_*"))
+
+
+def test_evaluation_retrainings_need_the_pretrained_start():
+    with pytest.raises(ConfigError, match="evaluation re-trainings start from the pre-trained"):
+        smoke(evaluation={"retrainings": 1}, retraining={"start": "finetune"})
+
+
 def test_a_self_run_cut_off_in_its_warm_up_goes_on_from_its_progress(tmp_path, monkeypatch):
     """The ``self`` strategy's warm-up training before mission 0 keeps its progress as a
     re-training does: cut after its second epoch and resumed, the run ends as the

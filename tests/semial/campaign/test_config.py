@@ -1,6 +1,8 @@
 """Campaign configs: the test set follows the flown scene, "none" writes None, and an
 imported scene scored on a procedural town is named before any work."""
 
+import pytest
+
 from semial.campaign import campaign_preset, with_overrides
 from semial.campaign.campaign import scene_roles
 from tests.fixtures import make_scene
@@ -42,3 +44,15 @@ def test_scene_roles_name_the_test_set_and_warn_of_a_procedural_one(tmp_path):
     assert scene_roles(quick) == [
         "flying 'default'; test set: 'default-test'; pre-training on 'source'"
     ]
+
+
+@pytest.mark.parametrize(
+    ("where", "expected"),
+    [("middle_and_last", [2, 5]), ("last", [5]), ("every", [0, 1, 2, 3, 4, 5])],
+)
+def test_evaluation_retrainings_run_at_the_stated_missions(where, expected):
+    from semial.campaign.config import EvaluationConfig
+
+    evaluation = EvaluationConfig(retrainings=2, retrain_missions=where)
+    assert [m for m in range(6) if evaluation.evaluates(m, 6)] == expected
+    assert not any(EvaluationConfig().evaluates(m, 6) for m in range(6))  # none by default

@@ -30,6 +30,9 @@ ROW = MissionRow(
     images=30,
     iou=[0.5, None, 0.7],
     pseudo_confusion=[[3, 1], [0, 4]],
+    eval_mious=[0.6, 0.63],
+    eval_miou=0.61411,
+    eval_train_time_s=80.5,
 )
 
 

@@ -30,3 +30,12 @@ def test_the_streams_draw_differently():
     draws = {tuple(seed_stream(0, *s).integers(0, 2**31, 4)) for s in streams}
     assert len(draws) == len(streams)
     assert len({WARMUP_STREAM, VALIDATION_STREAM, CLICK_STREAM, MEMORY_STREAM}) == 4
+
+
+def test_evaluation_seeds_are_their_own_and_fixed():
+    from semial.campaign.seeds import evaluation_seed, mission_seed
+
+    seeds = {evaluation_seed(s, m, j) for s in range(3) for m in range(6) for j in range(2)}
+    assert len(seeds) == 36  # distinct per run seed, mission and index
+    assert not seeds & {mission_seed(s, m) for s in range(100) for m in range(10)}
+    assert evaluation_seed(0, 5, 1) == evaluation_seed(0, 5, 1)
