@@ -1,40 +1,54 @@
-"""The reference's three findings, measured on a set of runs.
+"""The reference's three findings, measured on a set of runs, each with a 95 % interval and
+a verdict of three words (issue 45).
 
 Input: per group (``planner / strategy``), per seed, the curves of mIoU against the number
-of human-labelled images and pixels after each mission (``curves`` below). Output: for
-each finding the paper's claim, the measured number with its spread over seeds, and a
-verdict, computed by rules stated here so that a reader can check them:
+of human-labelled images and pixels after each mission (``curves`` below). A seed is a
+start: every arm of a study flies from the same starts, so two arms are compared paired by
+seed (:mod:`semial.analysis.power`). Output: for each finding the paper's claim, the
+measured numbers with their intervals, and a verdict by rules stated here so that a reader
+can check them.
 
-The rules were last set on 2026-12-23, before the runs on the ``places`` world that they
-judge (issue 29): spreads are sample standard deviations over seeds (ddof = 1; 0 for one
-seed), and a difference counts only where it exceeds the re-training noise
-(:data:`RETRAINING_NOISE`) or its own spread.
+The rules were last set on 2026-12-25, before the study's first trial that they judge
+(:data:`RULES_SET`). Every interval is Student's t over the paired differences (or the
+per-seed values) at 95 %; a claim "the effect is at least ``c``" is **reproduced** when the
+interval's lower bound is above 0, **not reproduced** when its upper bound is below ``c``
+(the claimed effect is excluded), and **inconclusive** otherwise
+(:func:`semial.analysis.power.claim_verdict`); too few seeds for an interval is
+inconclusive.
 
 1. *Map-based planners reach coverage's performance with about a third of the
    human-labelled images (about 200 vs 600).* First: coverage's own gain, its final minus
-   its first mission's mean mIoU. Below twice the re-training noise the finding is *not
-   testable*: coverage's curve is flat, and any planner "reaches" its level with its first
-   images. Else, for each map-based planner with strategy ``full``: the human images at
-   which its mIoU first reaches the final mean mIoU of ``coverage / full`` (linear
-   interpolation between missions, per seed), divided by the images coverage itself
-   needs to first reach that level (mean over its seeds that reach it; in the reference
-   coverage's curve still rises at its end, so this is its final count, but on a curve
-   that flattens the final count would credit any planner with coverage's wasted
-   images). Reproduced when some map-based planner's ratio (mean over seeds) is at most
-   0.5, every seed reached the level and the ratio plus its spread is below 1; partly
-   when the saving exceeds its spread (ratio + spread < 1); else not.
+   its first mission's mean mIoU; below twice the re-training noise
+   (:data:`RETRAINING_NOISE`) the finding is *not testable* (coverage's curve is flat and
+   any planner "reaches" its level with its first images). Else, for each map-based planner
+   P with strategy ``full`` (``uses_map``), per seed: the **equal-images gap**, P's mIoU
+   minus coverage's at the same seed read linearly at P's human images, averaged over P's
+   missions inside coverage's range (:func:`against_coverage`; no extrapolation). The
+   claimed effect is :data:`CLAIMED_GAP` = 0.03 mIoU: on the places world's learning curve a
+   saving of two thirds of the images is a gap of about 0.035 at equal images, and the study
+   is designed to detect 0.03. With k map-based planners the intervals are at 1 - 0.05 / k
+   (Bonferroni), so that "some planner" is not a k-fold chance. The finding is reproduced
+   when some planner's verdict is, not reproduced when every planner's is, else
+   inconclusive. Reported beside it, not judged: the human images each planner needs to
+   first reach coverage's final mean mIoU (linear between missions), as a share of
+   coverage's final image count and of the images coverage itself first needs to reach
+   that level, each with its interval over the seeds that reached it.
 2. *Semi-supervised labels come close to fully supervised with about 0.5 % of the
-   human-labelled pixels.* ``frontier / semi`` over ``frontier / full``: final mIoU ratio
-   and human-pixel ratio. Reproduced when the mIoU ratio is at least 0.9 with at most 2 %
-   of the pixels; partly when at least 0.8; else not.
-3. *Purely self-supervised training stops improving after about four missions.* The mean
-   mIoU gain of ``frontier / self`` from its fourth mission to its last, against the same
-   gain of ``frontier / semi``. Self *stalls* when its gain is at most 0.01 or at most its
-   seed spread; semi *keeps improving* when its gain exceeds both twice the re-training
-   noise and its seed spread. Reproduced when self stalls while semi keeps improving (semi
-   merely losing less than self is not enough); partly when semi keeps improving and gains
-   more than self, though self does not stall, or when self stalls and no semi runs of
-   the same length exist to show that the world still rewards more data; else not.
+   human-labelled pixels.* For the first planner of ``frontier``, ``optimisation``,
+   ``sampling`` (then any other) with both ``P / semi`` and ``P / full``: per seed, the
+   final mIoU ratio semi / full. "Close" is a ratio of at least :data:`CLOSE_RATIO` = 0.9:
+   reproduced when the ratio's interval lies above 0.9 and semi used at most 2 % of full's
+   human pixels, validation labels counted (``validation = "dense"``: its dense views are
+   added; ``"held_out"``: part of the human pixels already); not reproduced when the
+   interval lies below 0.9; else inconclusive. The pixel share is shown with and without
+   the validation labels.
+3. *Purely self-supervised training stops improving after about four missions.* Paired by
+   seed, the mIoU gain from the fourth mission to the last of ``frontier / semi`` minus
+   that of ``frontier / self``: the claim is that semi keeps learning where self has
+   stalled, by at least twice the re-training noise (0.04). Reproduced when that
+   difference's interval lies above 0 and self's own gain's interval lies below 0.04 (it
+   stalls); not reproduced when the difference's interval lies below 0.04 or self's gain's
+   interval lies above 0.04 (self keeps improving); else inconclusive.
 
 Read beside the first finding, the curves at equal images (:func:`against_coverage`): for
 each other ``... / full`` group, per seed, coverage's mIoU at the same seed (the same start)
@@ -51,17 +65,32 @@ seed), beside the seconds ``semi`` spent to get there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from semial.analysis.power import (
+    INCONCLUSIVE,
+    LEVEL,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    Interval,
+    claim_verdict,
+    paired_interval,
+)
+
 __all__ = [
+    "CLAIMED_GAP",
+    "CLOSE_RATIO",
     "Curves",
     "EffortToReach",
     "EqualImages",
     "Finding",
+    "PIXEL_SHARE",
     "RETRAINING_NOISE",
     "RULES_SET",
+    "STALL",
     "against_coverage",
     "clicks_to_reach",
     "findings",
@@ -71,7 +100,7 @@ __all__ = [
     "sample_std",
 ]
 
-RULES_SET = "2026-12-23"
+RULES_SET = "2026-12-25"
 """When the verdict rules below were last changed (before the runs they judge)."""
 
 RETRAINING_NOISE = 0.02
@@ -79,6 +108,16 @@ RETRAINING_NOISE = 0.02
 training set and schedule (0.015-0.023 at the study's scale in
 ``docs/results/retrain-speed/``), rounded up. The findings and the world gate
 (``scripts/world_gate.py``) count a difference only beyond about twice this."""
+
+CLAIMED_GAP = 0.03
+"""Finding 1's claimed effect: the equal-images gap, mIoU, of a planner that needs a third
+of coverage's images (see the module docstring)."""
+CLOSE_RATIO = 0.9
+"""Finding 2: the least semi / full mIoU ratio that is "close"."""
+PIXEL_SHARE = 0.02
+"""Finding 2: the most share of full's human pixels that semi may use."""
+STALL = 2 * RETRAINING_NOISE
+"""Finding 3: the gain (mIoU) below which a curve has stalled, and semi's claimed lead."""
 
 
 def sample_std(values: np.ndarray, axis: int | None = None) -> np.ndarray | float:
@@ -103,6 +142,21 @@ class Curves:
     """Answered segments (strategy ``clicks``); NaN in runs written before they were kept."""
     human_seconds: np.ndarray | None = None
     """Human labelling effort by the run's cost model; NaN likewise."""
+    validation_pixels: np.ndarray | None = None
+    """Labelled pixels of the validation set that chose each mission's weights."""
+    validation: str = "dense"
+    """The runs' ``validation`` setting: ``dense`` views not in ``human_pixels``, or
+    ``held_out`` human labels that are."""
+
+    def pixels(self, with_validation: bool) -> np.ndarray:
+        """(S, M) human pixels with or without the validation labels."""
+        extra = self.validation_pixels
+        if extra is None:
+            return self.human_pixels
+        extra = np.nan_to_num(extra)
+        if self.validation == "held_out":
+            return self.human_pixels if with_validation else self.human_pixels - extra
+        return self.human_pixels + extra if with_validation else self.human_pixels
 
 
 @dataclass(frozen=True)
@@ -110,7 +164,8 @@ class Finding:
     claim: str
     measured: str
     verdict: str
-    """"reproduced", "partly", "not reproduced", "not testable" or "not measured"."""
+    """"reproduced", "not reproduced", "inconclusive", "not testable" or "not
+    measured"."""
 
 
 def images_to_reach(images: np.ndarray, miou: np.ndarray, level: float) -> float:
@@ -148,6 +203,31 @@ def mean_spread(values: np.ndarray, fmt: str = ".3f") -> str:
     return f"{values.mean():{fmt}} ± {sample_std(values):{fmt.lstrip('+')}}"
 
 
+def _shown(interval: Interval, fmt: str = "+.3f") -> str:
+    """A mean with its interval, and the seeds it is over."""
+    if not math.isfinite(interval.low):
+        return f"{interval.mean:{fmt}} ({interval.n} seeds, no interval)"
+    return (
+        f"{interval.mean:{fmt}} [{interval.low:{fmt}}, {interval.high:{fmt}}] "
+        f"({interval.n} seeds)"
+    )
+
+
+def _values_interval(values: np.ndarray, level: float = LEVEL) -> Interval:
+    """The mean of per-seed values with its t interval (NaN entries left out)."""
+    return paired_interval(np.asarray(values, float), level)
+
+
+def _overall(verdicts: list[str]) -> str:
+    """Some reproduced: reproduced; every one not reproduced: not reproduced; else
+    inconclusive."""
+    if REPRODUCED in verdicts:
+        return REPRODUCED
+    if verdicts and all(v == NOT_REPRODUCED for v in verdicts):
+        return NOT_REPRODUCED
+    return INCONCLUSIVE
+
+
 def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.ndarray]]:
     # here, not at module level: the planners pull in OMPL (0.7 s), which the other
     # readers of this module (the world gate, the sequence report) never need
@@ -171,60 +251,71 @@ def _first_finding(groups: dict[str, Curves]) -> tuple[Finding, dict[str, np.nda
             f"below twice the re-training noise ({2 * RETRAINING_NOISE:.2f}): its curve is flat"
         )
         return Finding(claim, measured, "not testable"), needed
-    # The seed with the highest final mIoU reaches the mean level, so this is finite.
-    own = needed["coverage / full"]
-    cov_images = float(own[np.isfinite(own)].mean())
-    cov_final = float(coverage.human_images[:, -1].mean())
-    parts, best, best_upper, all_reached = [], np.inf, np.inf, False
-    for name, images in needed.items():
-        if not PLANNERS.get(name.split(" / ")[0]).uses_map:  # map-based planners only
-            continue
-        ratio = images / cov_images
-        reached = int(np.isfinite(images).sum())
-        parts.append(
-            f"{name}: {mean_spread(images, '.0f')} images ({mean_spread(ratio, '.2f')} of "
-            f"coverage's {cov_images:.0f}; {reached}/{len(images)} seeds reached it)"
-        )
-        if reached:
-            finite = ratio[np.isfinite(ratio)]
-            mean_ratio = float(finite.mean())
-            if mean_ratio < best:
-                best, all_reached = mean_ratio, reached == len(images)
-                best_upper = mean_ratio + float(sample_std(finite))
-    if not parts:
+    mapped = [
+        r
+        for r in against_coverage(groups)
+        if PLANNERS.get(r.group.split(" / ")[0]).uses_map  # map-based planners only
+    ]
+    if not mapped:
         return Finding(claim, "no map-based planner with strategy full", "not measured"), needed
+    level_k = 1 - (1 - LEVEL) / len(mapped)  # Bonferroni over the planners
+    row_of = {int(seed): i for i, seed in enumerate(coverage.seeds)}
+    first_reach = needed["coverage / full"]
+    parts, verdicts = [], []
+    for r in mapped:
+        gap = paired_interval(r.mean_gap, level_k)
+        verdicts.append(claim_verdict(gap, CLAIMED_GAP))
+        images = needed[r.group]
+        rows = [row_of[int(seed)] for seed in r.seeds]
+        own = np.array([images[list(groups[r.group].seeds).index(seed)] for seed in r.seeds])
+        to_final = own / coverage.human_images[rows, -1]
+        to_first = own / first_reach[rows]
+        parts.append(
+            f"{r.group}: equal-images gap {_shown(gap)} at {100 * level_k:.1f} % "
+            f"({verdicts[-1]}); images to reach it / coverage's final images "
+            f"{_shown(_values_interval(to_final), '.2f')}, / coverage's first reach "
+            f"{_shown(_values_interval(to_first), '.2f')}; "
+            f"{int(np.isfinite(own).sum())}/{len(own)} seeds reached it"
+        )
     measured = (
-        f"coverage's final mIoU {level:.3f} (after {cov_final:.0f} images), first reached after "
-        f"{cov_images:.0f}; " + "; ".join(parts)
+        f"coverage's final mIoU {level:.3f} after {coverage.human_images[:, -1].mean():.0f} "
+        f"images; claimed gap {CLAIMED_GAP}; " + "; ".join(parts)
     )
-    saving = best_upper < 1  # the saving exceeds its spread
-    verdict = (
-        "reproduced"
-        if best <= 0.5 and all_reached and saving
-        else "partly"
-        if saving
-        else "not reproduced"
-    )
-    return Finding(claim, measured, verdict), needed
+    return Finding(claim, measured, _overall(verdicts)), needed
 
 
 def _second_finding(groups: dict[str, Curves]) -> Finding:
     claim = "semi-supervised labels come close to full labels with about 0.5 % of the pixels"
-    semi, full = groups.get("frontier / semi"), groups.get("frontier / full")
-    if semi is None or full is None:
-        return Finding(claim, "needs frontier / semi and frontier / full runs", "not measured")
-    ratio = semi.miou[:, -1].mean() / full.miou[:, -1].mean()
-    pixels = semi.human_pixels[:, -1].mean() / full.human_pixels[:, -1].mean()
-    measured = (
-        f"final mIoU semi {mean_spread(semi.miou[:, -1])} vs full {mean_spread(full.miou[:, -1])} "
-        f"(ratio {ratio:.2f}) with {100 * pixels:.2f} % of the human pixels"
+    planners = ["frontier", "optimisation", "sampling"]
+    planners += sorted({n.split(" / ")[0] for n in groups} - set(planners))
+    planner = next(
+        (p for p in planners if f"{p} / semi" in groups and f"{p} / full" in groups), None
     )
-    verdict = (
-        "reproduced"
-        if ratio >= 0.9 and pixels <= 0.02
-        else "partly"
-        if ratio >= 0.8
-        else "not reproduced"
+    if planner is None:
+        return Finding(claim, "needs P / semi and P / full runs of one planner", "not measured")
+    semi, full = groups[f"{planner} / semi"], groups[f"{planner} / full"]
+    shared = sorted(set(map(int, semi.seeds)) & set(map(int, full.seeds)))
+    s_rows = [list(map(int, semi.seeds)).index(x) for x in shared]
+    f_rows = [list(map(int, full.seeds)).index(x) for x in shared]
+    ratio = _values_interval(semi.miou[s_rows, -1] / full.miou[f_rows, -1])
+    shares = {
+        counted: float(semi.pixels(counted)[s_rows, -1].mean())
+        / float(full.pixels(counted)[f_rows, -1].mean())
+        for counted in (True, False)
+    }
+    if not math.isfinite(ratio.low):
+        verdict = INCONCLUSIVE
+    elif ratio.high < CLOSE_RATIO:
+        verdict = NOT_REPRODUCED
+    elif ratio.low > CLOSE_RATIO and shares[True] <= PIXEL_SHARE:
+        verdict = REPRODUCED
+    else:
+        verdict = INCONCLUSIVE
+    measured = (
+        f"{planner}: final mIoU semi {mean_spread(semi.miou[s_rows, -1])} vs full "
+        f"{mean_spread(full.miou[f_rows, -1])}, paired ratio {_shown(ratio, '.3f')} "
+        f"(close: >= {CLOSE_RATIO}), with {100 * shares[True]:.2f} % of full's human pixels, "
+        f"validation labels counted ({100 * shares[False]:.2f} % without)"
     )
     return Finding(claim, measured, verdict)
 
@@ -234,25 +325,29 @@ def _third_finding(groups: dict[str, Curves]) -> Finding:
     own, semi = groups.get("frontier / self"), groups.get("frontier / semi")
     if own is None or own.miou.shape[1] < 5:
         return Finding(claim, "needs frontier / self runs of at least 5 missions", "not measured")
-    gain = own.miou[:, -1] - own.miou[:, 3]
-    text = f"self gains {mean_spread(gain)} mIoU from mission 4 to {own.miou.shape[1]}"
-    semi_gain = None
-    if semi is not None and semi.miou.shape[1] == own.miou.shape[1]:
-        semi_gain = semi.miou[:, -1] - semi.miou[:, 3]
-        text += f", semi {mean_spread(semi_gain)}"
-    stalls = gain.mean() <= max(0.01, sample_std(gain))
-    if semi_gain is None:
-        verdict = "partly" if stalls else "not reproduced"
-        return Finding(claim, text + " (no semi runs of the same length)", verdict)
-    improves = semi_gain.mean() > max(2 * RETRAINING_NOISE, sample_std(semi_gain))
-    verdict = (
-        "reproduced"
-        if stalls and improves
-        else "partly"
-        if improves and semi_gain.mean() > gain.mean()
-        else "not reproduced"
+    if semi is None or semi.miou.shape[1] != own.miou.shape[1]:
+        return Finding(claim, "needs frontier / semi runs of the same length", "not measured")
+    shared = sorted(set(map(int, own.seeds)) & set(map(int, semi.seeds)))
+    o_rows = [list(map(int, own.seeds)).index(x) for x in shared]
+    s_rows = [list(map(int, semi.seeds)).index(x) for x in shared]
+    self_gain = own.miou[o_rows, -1] - own.miou[o_rows, 3]
+    semi_gain = semi.miou[s_rows, -1] - semi.miou[s_rows, 3]
+    lead = paired_interval(semi_gain - self_gain)
+    stall = _values_interval(self_gain)
+    if not (math.isfinite(lead.low) and math.isfinite(stall.low)):
+        verdict = INCONCLUSIVE
+    elif lead.high < STALL or stall.low > STALL:
+        verdict = NOT_REPRODUCED
+    elif lead.low > 0 and stall.high < STALL:
+        verdict = REPRODUCED
+    else:
+        verdict = INCONCLUSIVE
+    measured = (
+        f"from mission 4 to {own.miou.shape[1]}: self gains {_shown(stall)}, semi "
+        f"{_shown(_values_interval(semi_gain))}; semi - self {_shown(lead)} "
+        f"(stalled: below {STALL:.2f})"
     )
-    return Finding(claim, text, verdict)
+    return Finding(claim, measured, verdict)
 
 
 def findings(groups: dict[str, Curves]) -> tuple[list[Finding], dict[str, np.ndarray]]:

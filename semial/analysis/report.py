@@ -182,6 +182,8 @@ def _aggregate(runs: list[RunRecord]) -> dict[str, dict[str, np.ndarray]]:
             miou=per_seed["miou"],
             human_clicks=per_seed["human_clicks"],
             human_seconds=per_seed["human_seconds"],
+            validation_pixels=per_seed["validation_pixels"],
+            validation=members[0].config.validation,
         )
         table["evaluated"] = np.array(  # (M,) missions whose mIoU is re-trainings' mean
             [any(r.rows[m].get("eval_miou") is not None for r in members) for m in range(n)]

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -30,28 +32,57 @@ def test_images_to_reach_interpolates_between_missions():
     assert np.isnan(images_to_reach(images, miou, 0.6))
 
 
-def test_first_finding_is_reproduced_when_frontier_needs_a_third():
-    groups = {
-        # coverage: final mIoU 0.5 after 90 images (both seeds)
-        "coverage / full": curves([[30, 60, 90], [30, 60, 90]], [[0.3, 0.4, 0.5], [0.3, 0.4, 0.5]]),
-        # frontier reaches 0.5 at 30 images in both seeds
-        "frontier / full": curves(
-            [[10, 20, 30], [10, 20, 30]], [[0.3, 0.45, 0.5], [0.4, 0.45, 0.5]]
-        ),
-        "local / full": curves([[10, 20, 30], [10, 20, 30]], [[0.2, 0.3, 0.4], [0.2, 0.3, 0.4]]),
-    }
-    (first, *_), needed = findings(groups)
-    assert needed["frontier / full"] == pytest.approx([30.0, 30.0])
-    assert np.isnan(needed["local / full"]).all()
-    assert needed["coverage / full"] == pytest.approx([90.0, 90.0])
+def _cov_and(frontier_miou, images=((30, 60, 90),)):
+    """coverage at 30 / 60 / 90 images, 0.30 / 0.40 / 0.50 at every seed, and frontier at the
+    same images with ``frontier_miou`` (S, 3): its equal-images gap per seed is the mean of
+    its row minus 0.40."""
+    s = len(frontier_miou)
+    cov = curves([images[0]] * s, [[0.3, 0.4, 0.5]] * s)
+    return {"coverage / full": cov, "frontier / full": curves([images[0]] * s, frontier_miou)}
+
+
+def test_first_finding_is_reproduced_when_the_gap_interval_lies_above_zero():
+    # gaps +0.05, +0.06, +0.04, +0.05 at four seeds: mean +0.05, interval about +/- 0.013
+    rows = [[0.35, 0.45, 0.55], [0.36, 0.46, 0.56], [0.34, 0.44, 0.54], [0.35, 0.45, 0.55]]
+    (first, *_), needed = findings(_cov_and(rows))
     assert first.verdict == "reproduced"
-    assert "frontier / full: 30 ± 0 images (0.33 ± 0.00 of coverage's 90" in first.measured
-    assert "local / full" in first.measured and "0/2 seeds" in first.measured
+    assert "frontier / full: equal-images gap +0.050 [+0.037, +0.063] (4 seeds)" in first.measured
+    assert "at 95.0 % (reproduced)" in first.measured  # one map-based planner: no correction
+    # frontier first reaches coverage's final 0.5 at 75, 72, 78, 75 images: a share 0.83 of
+    # coverage's 90 (its final and its first reach alike here)
+    assert needed["frontier / full"] == pytest.approx([75.0, 72.0, 78.0, 75.0])
+    assert "/ coverage's final images 0.83 [" in first.measured
+
+
+def test_first_finding_is_not_reproduced_when_the_interval_excludes_the_claimed_gap():
+    # gaps -0.01, +0.00, +0.01, -0.005: the interval lies below the claimed 0.03
+    rows = [[0.29, 0.39, 0.49], [0.3, 0.4, 0.5], [0.31, 0.41, 0.51], [0.295, 0.395, 0.495]]
+    (first, *_), _ = findings(_cov_and(rows))
+    assert first.verdict == "not reproduced"
+    assert "claimed gap 0.03" in first.measured
+
+
+def test_first_finding_is_inconclusive_when_the_interval_holds_zero_and_the_claim():
+    # gaps +0.07, -0.04, +0.05: mean +0.027, interval about [-0.12, +0.17]
+    rows = [[0.37, 0.47, 0.57], [0.26, 0.36, 0.46], [0.35, 0.45, 0.55]]
+    (first, *_), _ = findings(_cov_and(rows))
+    assert first.verdict == "inconclusive"
+    (first, *_), _ = findings(_cov_and(rows[:1]))  # one seed: no interval
+    assert first.verdict == "inconclusive" and "(1 seeds, no interval)" in first.measured
+
+
+def test_first_finding_corrects_its_intervals_for_several_planners():
+    rows = [[0.35, 0.45, 0.55], [0.36, 0.46, 0.56], [0.34, 0.44, 0.54], [0.35, 0.45, 0.55]]
+    groups = _cov_and(rows)
+    groups["optimisation / full"] = groups["frontier / full"]
+    (first, *_), _ = findings(groups)
+    # two map-based planners: 97.5 % intervals, wider than the 95 % ones above
+    assert "at 97.5 % (reproduced)" in first.measured
+    assert "equal-images gap +0.050 [+0.033, +0.067]" in first.measured
 
 
 def test_first_finding_counts_the_images_coverage_itself_needs_to_reach_its_level():
-    # coverage is at its final mIoU 0.6 after its first 40 images and stays there; frontier
-    # reaches 0.6 after 50: it needs more images than coverage, not 50/120 of them.
+    # coverage is at its final mIoU 0.6 after its first 40 images and stays there
     groups = {
         "coverage / full": curves([[40, 80, 120]], [[0.6, 0.58, 0.6]]),
         "frontier / full": curves([[25, 50, 75]], [[0.55, 0.6, 0.61]]),
@@ -65,72 +96,70 @@ def test_first_finding_counts_the_images_coverage_itself_needs_to_reach_its_leve
     assert "below twice the re-training noise (0.04)" in first.measured
 
 
-def test_first_finding_counts_images_on_a_rising_coverage_curve():
-    groups = {
-        "coverage / full": curves([[40, 80, 120]], [[0.5, 0.58, 0.6]]),
-        "frontier / full": curves([[25, 50, 75]], [[0.55, 0.6, 0.61]]),
-    }
-    (first, *_), needed = findings(groups)
-    assert needed["coverage / full"] == pytest.approx([120.0])
-    assert needed["frontier / full"] == pytest.approx([50.0])
-    assert "(after 120 images), first reached after 120" in first.measured
-    assert first.verdict == "reproduced"
-
-
-def test_first_finding_is_partly_only_when_the_saving_exceeds_its_spread():
-    coverage = curves([[50, 100], [50, 100]], [[0.4, 0.6], [0.4, 0.6]])
-    # frontier reaches 0.6 after 80 and 110 images: ratios 0.8 and 1.1, mean 0.95 < 1 but
-    # 0.95 + 0.21 (sample std) >= 1: no saving beyond the spread
-    noisy = curves([[40, 80], [55, 110]], [[0.5, 0.6], [0.5, 0.6]])
-    (first, *_), _ = findings({"coverage / full": coverage, "frontier / full": noisy})
-    assert "0.95 ± 0.21 of coverage's 100" in first.measured
-    assert first.verdict == "not reproduced"
-    # ratios 0.8 and 0.9: 0.85 + 0.07 < 1
-    steady = curves([[40, 80], [45, 90]], [[0.5, 0.6], [0.5, 0.6]])
-    (first, *_), _ = findings({"coverage / full": coverage, "frontier / full": steady})
-    assert first.verdict == "partly"
-
-
-def test_first_finding_not_reproduced_when_no_planner_beats_coverage():
-    groups = {
-        "coverage / full": curves([[10, 20]], [[0.3, 0.5]]),
-        "frontier / full": curves([[10, 20]], [[0.2, 0.4]]),
-    }
-    (first, *_), _ = findings(groups)
-    assert first.verdict == "not reproduced"
-
-
-def test_second_and_third_findings():
-    full = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.5, 0.5, 0.5]])
+def _semi_full(semi_final, full_final=0.5, pixels=1500):
+    """frontier / full and / semi over six missions at len(semi_final) seeds, ending at
+    ``full_final`` and ``semi_final`` (S,); semi with ``pixels`` human pixels at the end."""
+    s = len(semi_final)
+    images = [[10, 20, 30, 40, 50, 60]] * s
+    full = curves(images, [[0.3, 0.4, 0.45, 0.5, 0.5, full_final]] * s)
     semi = curves(
-        [[10, 20, 30, 40, 50, 60]],
-        [[0.3, 0.38, 0.42, 0.44, 0.47, 0.50]],
-        pixels=[[250, 500, 750, 1000, 1250, 1500]],
+        images,
+        [[0.3, 0.38, 0.42, 0.44, 0.47, v] for v in semi_final],
+        pixels=[[250, 500, 750, 1000, 1250, pixels]] * s,
     )
-    own = curves([[0] * 6], [[0.2, 0.25, 0.28, 0.30, 0.30, 0.305]], pixels=[[0] * 6])
-    results, _ = findings(
-        {"frontier / full": full, "frontier / semi": semi, "frontier / self": own}
-    )
-    second, third = results[1], results[2]
-    assert "(ratio 1.00)" in second.measured and "0.06 % of the human pixels" in second.measured
-    assert second.verdict == "reproduced"
-    assert "self gains 0.005 (1 seed)" in third.measured and "semi 0.060" in third.measured
-    assert third.verdict == "reproduced"
+    return {"frontier / full": full, "frontier / semi": semi}
 
 
-def test_third_finding_needs_semi_to_keep_improving_not_merely_to_lose_less():
-    semi = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.50, 0.49, 0.48]])
-    own = curves([[0] * 6], [[0.2, 0.25, 0.28, 0.30, 0.27, 0.25]])
-    results, _ = findings({"frontier / semi": semi, "frontier / self": own})
-    assert "self gains -0.050" in results[2].measured and "semi -0.020" in results[2].measured
-    assert results[2].verdict == "not reproduced"
-    # semi gains 0.03, within twice the re-training noise: it does not keep improving
-    semi = curves([[10, 20, 30, 40, 50, 60]], [[0.3, 0.4, 0.45, 0.50, 0.52, 0.53]])
-    results, _ = findings({"frontier / semi": semi, "frontier / self": own})
-    assert results[2].verdict == "not reproduced"
-    # without semi runs a stalled self is at most partly reproduced
-    results, _ = findings({"frontier / self": own})
-    assert results[2].verdict == "partly" and "no semi runs" in results[2].measured
+def test_second_finding_judges_the_paired_ratio_against_close():
+    (_, second, _), _ = findings(_semi_full([0.49, 0.50, 0.48, 0.495]))
+    assert second.verdict == "reproduced"  # ratio 0.982 [0.955, 1.010] > 0.9, 0.06 % of pixels
+    assert "paired ratio 0.982 [" in second.measured and "0.06 % of full's" in second.measured
+    (_, second, _), _ = findings(_semi_full([0.40, 0.41, 0.39]))
+    assert second.verdict == "not reproduced"  # ratio 0.80, interval below 0.9
+    (_, second, _), _ = findings(_semi_full([0.50, 0.40, 0.47]))
+    assert second.verdict == "inconclusive"  # ratio 0.91, interval about [0.78, 1.04]
+    # close in mIoU, but 2.5 % of the pixels: not the claim, and not excluded either
+    (_, second, _), _ = findings(_semi_full([0.49, 0.50, 0.48, 0.495], pixels=60_000))
+    assert second.verdict == "inconclusive"
+
+
+def test_second_finding_counts_the_validation_labels():
+    groups = _semi_full([0.49, 0.50, 0.48, 0.495])
+    semi, full = groups["frontier / semi"], groups["frontier / full"]
+    dense = np.full_like(semi.human_pixels, 48_000)  # dense views, not in human_pixels
+    groups["frontier / semi"] = replace(semi, validation_pixels=dense)
+    groups["frontier / full"] = replace(full, validation_pixels=dense)
+    (_, second, _), _ = findings(groups)
+    # (1500 + 48000) / (2400000 + 48000) = 2.02 % counted, 0.06 % without: over 2 %
+    assert "2.02 % of full's human pixels, validation labels counted (0.06 % without)" in (
+        second.measured
+    )
+    assert second.verdict == "inconclusive"
+
+
+def _self_semi(self_rows, semi_rows):
+    images = [[10, 20, 30, 40, 50, 60]] * len(self_rows)
+    return {
+        "frontier / self": curves([[0] * 6] * len(self_rows), self_rows),
+        "frontier / semi": curves(images, semi_rows),
+    }
+
+
+def test_third_finding_needs_semi_to_lead_and_self_to_stall():
+    stalled = [[0.2, 0.25, 0.28, 0.30, 0.30, 0.30 + d] for d in (0.005, 0.0, 0.01, -0.005)]
+    rising = [[0.3, 0.4, 0.45, 0.44 + d, 0.47, 0.52 + d] for d in (0.0, 0.01, -0.01, 0.0)]
+    (_, _, third), _ = findings(_self_semi(stalled, rising))
+    assert third.verdict == "reproduced"  # semi +0.08, self +0.003: lead [+0.06, +0.09]
+    assert "semi - self +0.078 [" in third.measured
+    # self keeps improving too, by more than 0.04 at every seed: not reproduced
+    learning = [[0.2, 0.25, 0.28, 0.30, 0.33, 0.38 + d] for d in (0.005, 0.0, 0.01, -0.005)]
+    (_, _, third), _ = findings(_self_semi(learning, rising))
+    assert third.verdict == "not reproduced"
+    # one seed each: no interval
+    (_, _, third), _ = findings(_self_semi(stalled[:1], rising[:1]))
+    assert third.verdict == "inconclusive"
+    (_, _, third), _ = findings({"frontier / self": curves([[0] * 6], stalled[:1])})
+    assert third.verdict == "not measured" and "same length" in third.measured
 
 
 def test_spreads_are_sample_standard_deviations():

@@ -192,7 +192,7 @@ def test_report_shows_per_class_iou_and_miou_without_clutter(tmp_path):
         "| frontier / semi | 0.700 ± 0.141 | 0.700 ± 0.000 | 0.600 ± 0.000 | 0.500 ± 0.000 | "
         "0.300 ± 0.141 | 0.100 (1 seed) | 0.560 ± 0.057 |"
     )
-    assert any(line.startswith("Verdict rules as set on 2026-12-23") for line in lines)
+    assert any(line.startswith("Verdict rules as set on 2026-12-25") for line in lines)
 
 
 def test_report_shows_the_class_mix_of_the_areas_and_the_test_images(tmp_path):
