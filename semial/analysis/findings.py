@@ -208,8 +208,7 @@ def _shown(interval: Interval, fmt: str = "+.3f") -> str:
     if not math.isfinite(interval.low):
         return f"{interval.mean:{fmt}} ({interval.n} seeds, no interval)"
     return (
-        f"{interval.mean:{fmt}} [{interval.low:{fmt}}, {interval.high:{fmt}}] "
-        f"({interval.n} seeds)"
+        f"{interval.mean:{fmt}} [{interval.low:{fmt}}, {interval.high:{fmt}}] ({interval.n} seeds)"
     )
 
 
