@@ -148,10 +148,18 @@ class Curves:
     """The runs' ``validation`` setting: ``dense`` views not in ``human_pixels``, or
     ``held_out`` human labels that are."""
 
-    def pixels(self, with_validation: bool) -> np.ndarray:
-        """(S, M) human pixels with or without the validation labels."""
+    @property
+    def counts_validation(self) -> bool:
+        """Whether the runs recorded their validation labels (runs before issue 44 did
+        not)."""
         extra = self.validation_pixels
-        if extra is None:
+        return extra is not None and bool(np.isfinite(extra).any())
+
+    def pixels(self, with_validation: bool) -> np.ndarray:
+        """(S, M) human pixels with or without the validation labels (as recorded: without
+        a record, the human pixels alone)."""
+        extra = self.validation_pixels
+        if not self.counts_validation:
             return self.human_pixels
         extra = np.nan_to_num(extra)
         if self.validation == "held_out":
@@ -314,7 +322,11 @@ def _second_finding(groups: dict[str, Curves]) -> Finding:
         f"{planner}: final mIoU semi {mean_spread(semi.miou[s_rows, -1])} vs full "
         f"{mean_spread(full.miou[f_rows, -1])}, paired ratio {_shown(ratio, '.3f')} "
         f"(close: >= {CLOSE_RATIO}), with {100 * shares[True]:.2f} % of full's human pixels, "
-        f"validation labels counted ({100 * shares[False]:.2f} % without)"
+        + (
+            f"validation labels counted ({100 * shares[False]:.2f} % without)"
+            if semi.counts_validation and full.counts_validation
+            else "validation labels not recorded by these runs"
+        )
     )
     return Finding(claim, measured, verdict)
 

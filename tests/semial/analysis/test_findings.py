@@ -224,3 +224,8 @@ def test_against_coverage_compares_at_equal_images_and_the_same_seed():
     assert row.mean_gap == pytest.approx([((0.35 - 0.25) + (0.40 - 0.35)) / 2])
     assert row.compared.tolist() == [2]
     assert against_coverage({"frontier / full": frontier}) == []
+
+
+def test_second_finding_says_when_runs_did_not_record_their_validation_labels():
+    (_, second, _), _ = findings(_semi_full([0.49, 0.50, 0.48, 0.495]))
+    assert "0.06 % of full's human pixels, validation labels not recorded" in second.measured
