@@ -2,6 +2,8 @@
 
 import base64
 import re
+import warnings
+from pathlib import Path
 
 import numpy as np
 import umsgpack
@@ -72,3 +74,39 @@ def halves(n, seed, source=None, size=16):
         rgb = (rgb + rng.integers(-30, 30, (size, size, 3))).clip(0, 255).astype(np.uint8)
         out.append(Sample.from_labels(rgb, labels, SOURCE_HUMAN if source is None else source))
     return out
+
+
+X0, Y0 = 1000.0, 2005.0
+"""North-west corner of :func:`write_tif`'s rasters, CRS metres."""
+
+
+def write_tif(path, data, *, crs="EPSG:32632", transform=None, gsd=0.25, **profile) -> Path:
+    """Write ``data`` (H, W) or (H, W, C) as a GeoTIFF with rasterio, its north-west corner
+    at (X0, Y0) with ``gsd`` m pixels unless ``transform``; ``crs=None`` and
+    ``transform=False`` leave the georeference out; ``profile`` takes rasterio's creation
+    options (``compress="lzw"``, ``nodata=-9999.0``, ``photometric="ycbcr"``...)."""
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+    from rasterio.transform import Affine
+
+    data = np.asarray(data)
+    bands = data[None] if data.ndim == 2 else np.moveaxis(data, -1, 0)
+    if transform is None:
+        transform = Affine(gsd, 0.0, X0, 0.0, -gsd, Y0)
+    kw = {} if transform is False else {"transform": transform}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(
+            path,
+            "w",
+            driver="GTiff",
+            width=bands.shape[2],
+            height=bands.shape[1],
+            count=bands.shape[0],
+            dtype=bands.dtype,
+            crs=crs,
+            **kw,
+            **profile,
+        ) as dst:
+            dst.write(bands)
+    return Path(path)

@@ -7,6 +7,7 @@ left out take the importer config's defaults (``sim3d.importers``), kept in one 
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Annotated
 
@@ -46,6 +47,22 @@ def _check_out(out: Path, force: bool) -> None:
     from sim3d.files import check_output_folder
 
     check_output_folder(out, marker="scene.toml", kind="scene folder", force=force)
+
+
+def _build(config):
+    """``config.build()``, each SceneImportWarning it gives printed as a ``warning:`` line
+    on stderr (after the build, so they stand beside the result)."""
+    from sim3d.importers import SceneImportWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SceneImportWarning)
+        scene = config.build()
+    for w in caught:
+        if issubclass(w.category, SceneImportWarning):
+            typer.echo(f"warning: {w.message}", err=True)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return scene
 
 
 def _save(scene, out: Path, force: bool) -> None:
@@ -89,7 +106,7 @@ def import_potsdam(
             colour_tolerance=colour_tolerance,
         ),
     )
-    _save(config.build(), out, force)
+    _save(_build(config), out, force)
 
 
 @import_app.command("rasters")
@@ -98,6 +115,10 @@ def import_rasters(
     dsm: Annotated[Path, typer.Option(help="DSM in metres (GeoTIFF or .npy).")],
     out: Annotated[Path, typer.Option(help="Scene folder to write.")],
     labels: Annotated[Path | None, typer.Option(help="Labels on the orthophoto grid.")] = None,
+    classes: Annotated[
+        Path | None,
+        typer.Option(help="Class file (TOML/JSON): names, label ids, colours, ignore id."),
+    ] = None,
     gsd: Annotated[float | None, typer.Option(help="m/px if the orthophoto has no tags.")] = None,
     dsm_nodata: Annotated[float | None, typer.Option(help="Extra DSM no-data value.")] = None,
     name: Annotated[str, typer.Option(help="Scene name.")] = "rasters",
@@ -105,17 +126,32 @@ def import_rasters(
 ) -> None:
     """Import an orthophoto + DSM (+ labels), e.g. odm_orthophoto.tif and dsm.tif.
 
+    Without --classes the label ids are the six Potsdam classes: 0 impervious, 1 building,
+    2 low_vegetation, 3 tree, 4 car, 5 clutter, 255 ignore.
+
     Example: semial scene import rasters --rgb ortho.tif --dsm dsm.tif --labels labels.tif
     --out scenes_out/mine
     """
-    from sim3d.importers import RastersConfig
+    from sim3d.classes import read_class_file
+    from sim3d.importers import RastersConfig, SceneImportError
 
     _check_out(out, force)
+    table = None
+    if classes is not None:
+        try:
+            table = read_class_file(classes)
+        except ValueError as err:
+            raise SceneImportError(str(err)) from None
 
     config = RastersConfig(
-        rgb=rgb, dsm=dsm, labels=labels, gsd=gsd, name=name, **_given(dsm_nodata=dsm_nodata)
+        rgb=rgb,
+        dsm=dsm,
+        labels=labels,
+        gsd=gsd,
+        name=name,
+        **_given(dsm_nodata=dsm_nodata, classes=table),
     )
-    _save(config.build(), out, force)
+    _save(_build(config), out, force)
     if labels is None:
         typer.echo(
             "warning: no --labels, so every pixel is 'ignore': the scene renders and flies, "
@@ -158,4 +194,4 @@ def import_pointcloud(
         name=name,
         **_given(fill_radius_px=fill_radius, style=style, seed=seed),
     )
-    _save(config.build(), out, force)
+    _save(_build(config), out, force)

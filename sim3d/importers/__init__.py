@@ -9,7 +9,13 @@ height shift (``height_shift_m``) and the source CRS origin (``origin_crs_m``); 
 :mod:`sim3d.importers.rasters`.
 """
 
-from sim3d.importers.geotiff import GeoGrid, Raster, SceneImportError, read_raster
+from sim3d.importers.geotiff import (
+    GeoGrid,
+    Raster,
+    SceneImportError,
+    SceneImportWarning,
+    read_raster,
+)
 from sim3d.importers.pointcloud import DEFAULT_ASPRS, PointCloudConfig, read_clouds
 from sim3d.importers.potsdam import PotsdamConfig, parse_tiles
 from sim3d.importers.rasters import RastersConfig
@@ -22,6 +28,7 @@ __all__ = [
     "Raster",
     "RastersConfig",
     "SceneImportError",
+    "SceneImportWarning",
     "parse_tiles",
     "read_clouds",
     "read_raster",

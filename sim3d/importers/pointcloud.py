@@ -272,7 +272,7 @@ class PointCloudConfig:
                 f"{', '.join(map(str, self.paths))} hold no points that are not dropped by "
                 "the ASPRS table; check the files or the table"
             )
-        ortho = read_raster(self.rgb) if self.rgb is not None else None
+        ortho = read_raster(self.rgb, "orthophoto") if self.rgb is not None else None
         if ortho is not None and ortho.geo is None:
             raise SceneImportError(
                 f"orthophoto {ortho.path} has no GeoTIFF georeference (tags 33550/33922), "

@@ -206,10 +206,10 @@ class PotsdamConfig:
                     f"Potsdam tile {r}_{c}: {p} does not exist; check the folder layout "
                     "(2_Ortho_RGB, 5_Labels_all, 1_DSM or 1_DSM_normalisation) and the tile name"
                 )
-        ortho = read_raster(paths[0])
+        ortho = read_raster(paths[0], "RGB tile")
         rgb, ok = to_rgb8(ortho)
         h, w = rgb.shape[:2]
-        lab = read_raster(paths[1])
+        lab = read_raster(paths[1], "label tile")
         if lab.shape != (h, w):
             raise SceneImportError(
                 f"label tile {paths[1]} is {lab.shape[1]} x {lab.shape[0]} px but its RGB tile "
@@ -218,7 +218,7 @@ class PotsdamConfig:
         labels = decode_label_colours(
             np.asarray(lab.data), POTSDAM, self.colour_tolerance, source=str(paths[1])
         )
-        dem = read_raster(paths[2])
+        dem = read_raster(paths[2], "DSM tile")
         if kind == "dsm":
             dsm, dsm_ok = dsm_values(dem, None)
         else:

@@ -1,15 +1,27 @@
 """Scenes from an orthophoto and a DSM raster (+ an optional label raster).
 
 This is what photogrammetry tools such as OpenDroneMap write (``odm_orthophoto.tif``,
-``dsm.tif``). The scene's grid is the orthophoto's: its GSD and origin come from the
-GeoTIFF tags where present (see :mod:`sim3d.importers.geotiff`), else from
-``RastersConfig.gsd``. A DSM of another size or placement is resampled onto that grid
-(bilinear, with no-data kept by nearest); a label raster must already lie on it (labels
-are never interpolated).
+``dsm.tif``). The scene's grid is the orthophoto's: its GSD and origin come from its
+georeference where it has one (read through rasterio, see :mod:`sim3d.importers.geotiff`:
+any compression GDAL knows; a CRS in degrees or feet is refused with the reprojection to
+run), else from ``RastersConfig.gsd``. The DSM is placed on that grid as follows:
 
-No-data (orthophoto alpha 0, DSM no-data value or non-finite, label no-data) becomes the
-ignore label; no-data DSM cells are filled from the nearest valid cell up to
-``fill_radius_px`` and with the ground level beyond, because a scene's DSM is finite.
+* both georeferenced: the DSM must be in the orthophoto's CRS (two named CRSs that differ
+  are refused, naming both); of another size or placement it is resampled onto the grid
+  (bilinear, with no-data kept by nearest); where it does not reach, no-data;
+* either without georeference: only a DSM of the orthophoto's size is taken, pixel for
+  pixel, with a warning; one of another size is refused (it was stretched before).
+
+A label raster must already lie on the grid (labels are never interpolated): the same size
+and, where both are georeferenced, the same CRS and placement. Its ids (or colours) are
+read by a class file (``RastersConfig.classes``; default the Potsdam classes, ids 0..5,
+255 ignore).
+
+No-data (orthophoto alpha 0 or mask, DSM no-data value or non-finite, label no-data)
+becomes the ignore label; no-data DSM cells are filled from the nearest valid cell up to
+``fill_radius_px`` and with the ground level beyond, because a scene's DSM is finite; a
+warning (:class:`~sim3d.importers.geotiff.SceneImportWarning`) counts them and
+``meta["dsm_filled_px"]`` keeps the count.
 
 Heights and provenance, shared by all importers (``Scene.meta``):
 
@@ -23,6 +35,7 @@ Heights and provenance, shared by all importers (``Scene.meta``):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,8 +43,15 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from sim3d.classes import IGNORE, POTSDAM, ClassTable
-from sim3d.importers.geotiff import GeoGrid, Raster, SceneImportError, read_raster
+from sim3d.classes import DEFAULT_CLASSES, IGNORE, POTSDAM, ClassFile, ClassTable
+from sim3d.importers.geotiff import (
+    GeoGrid,
+    Raster,
+    SceneImportError,
+    SceneImportWarning,
+    read_raster,
+    same_crs,
+)
 from sim3d.scene import Scene
 
 __all__ = [
@@ -56,16 +76,23 @@ class RastersConfig:
     rgb: Path
     """Orthophoto: GeoTIFF, PNG/JPEG or .npy; RGB, RGBA (alpha 0 = no-data) or grey."""
     dsm: Path
-    """Surface heights in metres: GeoTIFF or .npy (float), any size over the same area."""
+    """Surface heights in metres: GeoTIFF or .npy (float). Georeferenced in the
+    orthophoto's CRS, any size and placement (resampled onto the orthophoto's grid);
+    without georeference only of the orthophoto's size (taken as aligned, with a warning)."""
     labels: Path | None = None
-    """Optional label raster on the orthophoto's grid: (H, W) class ids (255 ignore) or
-    (H, W, 3) Potsdam colours (black = boundary = ignore)."""
+    """Optional label raster on the orthophoto's grid: (H, W) label ids or (H, W, 3)
+    colours, both as ``classes`` gives them (default: ids 0..5 of the Potsdam classes, 255
+    ignore; the Potsdam colours, black = boundary = ignore)."""
+    classes: ClassFile = DEFAULT_CLASSES
+    """The scene's classes and the label ids of ``labels`` (a class file,
+    :func:`sim3d.classes.read_class_file`)."""
     gsd: float | None = None
     """Metres per pixel; needed only when the orthophoto has no GeoTIFF georeference."""
     dsm_nodata: float | None = -9999.0
     """DSM no-data value besides the file's GDAL no-data tag and NaN (OpenDroneMap: -9999)."""
     fill_radius_px: int = 3
-    """No-data DSM cells within this many pixels of valid ones take the nearest value."""
+    """No-data DSM cells within this many pixels of valid ones take the nearest value; the
+    others the ground level. Either way their labels are ignore, and a warning counts them."""
     shift_ground: bool = True
     """Shift heights so the ground level is near z = 0 (see ``height_shift_m``)."""
     ground_percentile: float = 1.0
@@ -74,7 +101,7 @@ class RastersConfig:
     """Scene name."""
 
     def build(self) -> Scene:
-        ortho = read_raster(self.rgb)
+        ortho = read_raster(self.rgb, "orthophoto")
         rgb, valid = to_rgb8(ortho)
         h, w = rgb.shape[:2]
         geo = ortho.geo
@@ -95,35 +122,33 @@ class RastersConfig:
             )
         gsd = geo.gsd_x
 
-        dem = read_raster(self.dsm)
+        dem = read_raster(self.dsm, "DSM")
         dsm, dsm_ok = dsm_values(dem, self.dsm_nodata)
-        resampled = ""
-        if dem.shape != (h, w) or (dem.geo is not None and georeferenced and dem.geo != geo):
-            if dem.geo is not None and georeferenced:
-                src_geo, resampled = dem.geo, "georeferenced"
-            else:  # same extent, another pixel size
-                src_geo = GeoGrid(
-                    geo.x0, geo.y0, geo.gsd_x * w / dem.shape[1], geo.gsd_y * h / dem.shape[0]
-                )
-                resampled = "stretched to the orthophoto's extent"
-            dsm, dsm_ok = resample_to_grid(dsm, dsm_ok, src_geo, geo, (h, w))
+        placement = _place_dsm(ortho, dem, geo if georeferenced else None)
+        if placement == "georeferenced":
+            dsm, dsm_ok = resample_to_grid(dsm, dsm_ok, dem.geo, geo, (h, w))
             if not dsm_ok.any():
                 raise SceneImportError(
                     f"DSM {dem.path} does not overlap the orthophoto {ortho.path} "
-                    f"(DSM bounds {src_geo.bounds(dem.shape)}, orthophoto {geo.bounds((h, w))}); "
+                    f"(DSM bounds {dem.geo.bounds(dem.shape)}, orthophoto {geo.bounds((h, w))}); "
                     "check that both are in one CRS"
                 )
+        missing = int(np.count_nonzero(~dsm_ok))
+        if missing:
+            warnings.warn(
+                f"DSM {dem.path}: {missing} of the scene's {h * w} cells "
+                f"({missing / (h * w):.1%}) have no height (no-data or outside the DSM); "
+                f"filled from the nearest measured cell within {self.fill_radius_px} px, "
+                "beyond at the ground level, and labelled ignore",
+                SceneImportWarning,
+                stacklevel=2,
+            )
         valid &= dsm_ok
 
         if self.labels is not None:
-            lab = read_raster(self.labels)
-            if lab.shape != (h, w):
-                raise SceneImportError(
-                    f"label raster {lab.path} is {lab.shape[1]} x {lab.shape[0]} px but the "
-                    f"orthophoto is {w} x {h} px; resample the labels to the orthophoto's grid "
-                    "by nearest neighbour (never bilinear) first"
-                )
-            labels = _label_ids(lab, POTSDAM)
+            lab = read_raster(self.labels, "label raster")
+            _check_label_grid(lab, ortho, geo if georeferenced else None)
+            labels = _label_ids(lab, self.classes)
         else:
             labels = np.zeros((h, w), np.uint8)
             labels[:] = IGNORE
@@ -134,9 +159,10 @@ class RastersConfig:
             "importer": "rasters",
             "sources": [str(p) for p in (self.rgb, self.dsm, self.labels) if p is not None],
             "nodata_fraction": float(1 - valid.mean()),
+            "dsm_filled_px": missing,
         }
-        if resampled:
-            meta["dsm_resampled"] = resampled
+        if placement != "same grid":
+            meta["dsm_resampled" if placement == "georeferenced" else "dsm_placement"] = placement
         if not georeferenced:
             geo = None
         return finish_scene(
@@ -150,6 +176,80 @@ class RastersConfig:
             valid=dsm_ok,
             shift_ground=self.shift_ground,
             ground_percentile=self.ground_percentile,
+            classes=self.classes.table,
+        )
+
+
+def _place_dsm(ortho: Raster, dem: Raster, geo: GeoGrid | None) -> str:
+    """How the DSM lies on the orthophoto's grid ``geo`` (None: not georeferenced):
+    ``"same grid"``, ``"georeferenced"`` (to be resampled) or ``"assumed aligned"`` (no
+    georeference to relate the two, the same size: a warning says so). A DSM in another
+    CRS, or one of another size that no georeference places, is refused."""
+    (h, w), (dh, dw) = ortho.shape, dem.shape
+    if dem.geo is None or geo is None:
+        if dem.geo is None and geo is None:
+            missing = "neither the orthophoto nor the DSM has a georeference"
+        else:
+            missing = f"the {'DSM' if dem.geo is None else 'orthophoto'} has no georeference"
+        if (dh, dw) != (h, w):
+            raise SceneImportError(
+                f"{missing}, so the DSM {dem.path} ({dw} x {dh} px) "
+                f"cannot be placed on the orthophoto {ortho.path} ({w} x {h} px); give both "
+                f"as GeoTIFFs in one CRS, or resample the DSM to {w} x {h} px over the "
+                "orthophoto's extent first"
+            )
+        warnings.warn(
+            f"{missing}: the DSM {dem.path} is taken to lie on the "
+            f"orthophoto's grid pixel for pixel (both {w} x {h} px)",
+            SceneImportWarning,
+            stacklevel=3,
+        )
+        return "assumed aligned"
+    if not same_crs(dem.geo.crs, geo.crs):
+        target = geo.crs if geo.crs.startswith("EPSG:") else "<the orthophoto's CRS>"
+        raise SceneImportError(
+            f"the orthophoto {ortho.path} is in {geo.crs} but the DSM {dem.path} in "
+            f"{dem.geo.crs}; reproject the DSM to the orthophoto's CRS first, e.g. "
+            f"`gdalwarp -t_srs {target} -r bilinear {dem.path} "
+            f"{dem.path.with_name(dem.path.stem + '-reprojected' + dem.path.suffix)}`"
+        )
+    if not (dem.geo.crs and geo.crs):
+        named = geo.crs or dem.geo.crs
+        if named:
+            warnings.warn(
+                f"{'the DSM' if not dem.geo.crs else 'the orthophoto'} names no CRS: it is "
+                f"taken to be {named}, as {'the orthophoto' if geo.crs else 'the DSM'}'s",
+                SceneImportWarning,
+                stacklevel=3,
+            )
+    if (dh, dw) == (h, w) and dem.geo.same_placement(geo, (h, w)):
+        return "same grid"
+    return "georeferenced"
+
+
+def _check_label_grid(lab: Raster, ortho: Raster, geo: GeoGrid | None) -> None:
+    """A label raster must lie on the orthophoto's grid: the same size and, where both are
+    georeferenced, the same CRS and placement (labels are never interpolated)."""
+    (h, w) = ortho.shape
+    if lab.shape != (h, w):
+        raise SceneImportError(
+            f"label raster {lab.path} is {lab.shape[1]} x {lab.shape[0]} px but the "
+            f"orthophoto is {w} x {h} px; resample the labels to the orthophoto's grid "
+            "by nearest neighbour (never bilinear) first"
+        )
+    if lab.geo is None or geo is None:
+        return
+    if not same_crs(lab.geo.crs, geo.crs):
+        raise SceneImportError(
+            f"the orthophoto {ortho.path} is in {geo.crs} but the label raster {lab.path} "
+            f"in {lab.geo.crs}; reproject the labels onto the orthophoto's grid first, by "
+            "nearest neighbour (e.g. `gdalwarp -r near -t_srs ... -te ... -ts ...`)"
+        )
+    if not lab.geo.same_placement(geo, (h, w)):
+        raise SceneImportError(
+            f"label raster {lab.path} lies at {lab.geo.bounds((h, w))} but the orthophoto "
+            f"{ortho.path} at {geo.bounds((h, w))} (CRS metres); resample the labels onto "
+            "the orthophoto's grid by nearest neighbour first"
         )
 
 
@@ -160,8 +260,8 @@ def to_rgb8(raster: Raster) -> tuple[np.ndarray, np.ndarray]:
     """An orthophoto raster -> (rgb (H, W, 3) uint8, valid (H, W) bool).
 
     Grey images are repeated to three channels; a fourth channel is alpha (0 = no-data);
-    16-bit images are scaled to 8 bits; pixels equal to the no-data value in every band
-    are no-data.
+    16-bit images are scaled to 8 bits; pixels equal to the no-data value in every band,
+    and those the file's mask band masks, are no-data.
     """
     data = np.asarray(raster.data)
     if data.ndim == 2:
@@ -171,7 +271,7 @@ def to_rgb8(raster: Raster) -> tuple[np.ndarray, np.ndarray]:
             f"orthophoto {raster.path} has shape {data.shape}; expected (H, W), (H, W, 3) "
             "or (H, W, 4) with H, W >= 2"
         )
-    valid = np.ones(data.shape[:2], bool)
+    valid = np.ones(data.shape[:2], bool) if raster.mask is None else raster.mask.copy()
     if data.shape[2] == 4:
         valid &= data[..., 3] > 0
         data = data[..., :3]
@@ -194,11 +294,16 @@ def to_rgb8(raster: Raster) -> tuple[np.ndarray, np.ndarray]:
 
 
 def decode_label_colours(
-    rgb: np.ndarray, classes: ClassTable = POTSDAM, tolerance: int = 0, source: str = "labels"
+    rgb: np.ndarray,
+    classes: ClassTable = POTSDAM,
+    tolerance: int = 0,
+    source: str = "labels",
+    ignore_colour: tuple[int, int, int] = BOUNDARY_COLOUR,
 ) -> np.ndarray:
     """Colour-coded labels (H, W, 3) uint8 -> class ids (H, W) uint8.
 
-    Each class's display colour gives its id; black (the ISPRS boundary) gives ignore.
+    Each class's display colour gives its id; ``ignore_colour`` (black: the ISPRS
+    boundary) gives ignore.
     With ``tolerance`` > 0, a colour within that many levels (in every channel) of a table
     colour counts as that colour. Any other colour raises an error that names the colours
     and their pixel counts.
@@ -207,7 +312,7 @@ def decode_label_colours(
     if rgb.ndim != 3 or rgb.shape[2] < 3:
         raise SceneImportError(f"{source}: colour labels must be (H, W, 3), got {rgb.shape}")
     rgb = rgb[..., :3].astype(np.int32)
-    table = [(c, k) for k, c in enumerate(classes.colours)] + [(BOUNDARY_COLOUR, IGNORE)]
+    table = [(c, k) for k, c in enumerate(classes.colours)] + [(tuple(ignore_colour), IGNORE)]
     out = np.full(rgb.shape[:2], IGNORE, np.uint8)
     known = np.zeros(rgb.shape[:2], bool)
     for colour, k in table:
@@ -228,7 +333,7 @@ def decode_label_colours(
         names = ", ".join(f"{n} {c}" for n, c in zip(classes.names, classes.colours, strict=True))
         raise SceneImportError(
             f"{source}: unknown label colour {listed}{more}; the table is {names}, "
-            f"boundary {BOUNDARY_COLOUR} = ignore. Fix the label raster or pass a colour "
+            f"{tuple(ignore_colour)} = ignore. Fix the label raster or pass a colour "
             "tolerance (colour_tolerance=..., --colour-tolerance) for nearly-matching colours"
         )
     return out
@@ -305,10 +410,12 @@ def finish_scene(
     valid: np.ndarray,
     shift_ground: bool = True,
     ground_percentile: float = 1.0,
+    classes: ClassTable = POTSDAM,
 ) -> Scene:
     """Shift heights to the ground level and record the georeference in ``meta``.
 
-    dsm (H, W) float metres (finite), ``valid`` (H, W) bool cells whose height is measured.
+    dsm (H, W) float metres (finite), ``valid`` (H, W) bool cells whose height is measured,
+    labels (H, W) uint8 rows of ``classes`` (255 ignore).
     """
     shift = float(np.percentile(dsm[valid], ground_percentile)) if shift_ground else 0.0
     shift = round(shift, 3)
@@ -322,6 +429,7 @@ def finish_scene(
         dsm=(np.asarray(dsm, np.float64) - shift).astype(np.float32),
         labels=np.ascontiguousarray(labels, np.uint8),
         gsd=float(gsd),
+        classes=classes,
         name=name,
         meta=meta,
     )
@@ -329,7 +437,7 @@ def finish_scene(
 
 def dsm_values(raster: Raster, extra_nodata: float | None) -> tuple[np.ndarray, np.ndarray]:
     """A DSM raster -> (heights (H, W) float32 metres, valid (H, W) bool): NaN/inf, the
-    file's no-data value and ``extra_nodata`` are invalid."""
+    file's no-data value, its mask band and ``extra_nodata`` are invalid."""
     data = np.asarray(raster.data)
     if data.ndim == 3 and data.shape[2] == 1:
         data = data[..., 0]
@@ -340,7 +448,7 @@ def dsm_values(raster: Raster, extra_nodata: float | None) -> tuple[np.ndarray, 
     if not np.issubdtype(data.dtype, np.number):
         raise SceneImportError(f"DSM {raster.path} has non-numeric type {data.dtype}")
     dsm = data.astype(np.float32)
-    ok = np.isfinite(dsm)
+    ok = np.isfinite(dsm) if raster.mask is None else np.isfinite(dsm) & raster.mask
     for nd in (raster.nodata, extra_nodata):
         if nd is not None and np.isfinite(nd):
             ok &= dsm != np.float32(nd)
@@ -351,10 +459,15 @@ def dsm_values(raster: Raster, extra_nodata: float | None) -> tuple[np.ndarray, 
     return dsm, ok
 
 
-def _label_ids(raster: Raster, classes: ClassTable) -> np.ndarray:
+def _label_ids(raster: Raster, classes: ClassFile) -> np.ndarray:
+    """A label raster -> the scene's class ids (H, W) uint8: colours (H, W, 3) by the
+    table's colours, ids (H, W) by the class file's label ids; the raster's no-data value
+    is ignore."""
     data = np.asarray(raster.data)
     if data.ndim == 3 and data.shape[2] >= 3:
-        return decode_label_colours(data, classes, source=str(raster.path))
+        return decode_label_colours(
+            data, classes.table, source=str(raster.path), ignore_colour=classes.ignore_colour
+        )
     if data.ndim == 3 and data.shape[2] == 1:
         data = data[..., 0]
     if data.ndim != 2 or not np.issubdtype(data.dtype, np.integer):
@@ -362,19 +475,7 @@ def _label_ids(raster: Raster, classes: ClassTable) -> np.ndarray:
             f"label raster {raster.path} has shape {data.shape} and type {data.dtype}; "
             "expected (H, W) integer class ids or (H, W, 3) colours"
         )
-    ok = (data < classes.num_classes) | (data == IGNORE)
-    if raster.nodata is not None:
-        ok |= data == raster.nodata
-    if not ok.all():
-        bad, counts = np.unique(data[~ok], return_counts=True)
-        listed = ", ".join(
-            f"{int(b)} ({int(c)} px)" for b, c in zip(bad[:5], counts[:5], strict=True)
-        )
-        raise SceneImportError(
-            f"label raster {raster.path} holds ids {listed} outside the {classes.num_classes} "
-            f"classes ({', '.join(classes.names)}) and the ignore id {IGNORE}; remap them first"
-        )
-    out = data.astype(np.uint8)
-    if raster.nodata is not None:
-        out[data == raster.nodata] = IGNORE
-    return out
+    try:
+        return classes.decode(data, raster.nodata, source=f"label raster {raster.path}")
+    except ValueError as err:
+        raise SceneImportError(str(err)) from None

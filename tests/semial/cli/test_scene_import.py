@@ -140,5 +140,7 @@ def test_import_rasters_without_labels_warns_that_every_pixel_is_ignore(tmp_path
         "scene", "import", "rasters", "--rgb", rgb, "--dsm", dsm, "--gsd", "0.5", "--out", out
     )
     assert result.exit_code == 0, result.output
-    assert result.stderr.startswith("warning: no --labels, so every pixel is 'ignore'")
+    lines = result.stderr.splitlines()
+    assert lines[0].startswith("warning: neither the orthophoto nor the DSM has a georeference")
+    assert lines[1].startswith("warning: no --labels, so every pixel is 'ignore'")
     assert (Scene.load(out).labels == IGNORE).all()

@@ -6,7 +6,7 @@ import tifffile
 from typer.testing import CliRunner
 
 from sim3d.classes import IGNORE
-from sim3d.importers import RastersConfig, SceneImportError, read_raster
+from sim3d.importers import RastersConfig, SceneImportError, SceneImportWarning, read_raster
 from sim3d.scene import Scene
 
 X0, Y0 = 1000.0, 2005.0  # north-west corner, CRS metres
@@ -120,14 +120,26 @@ def test_png_and_npy_need_a_gsd(tmp_path):
     import cv2
 
     cv2.imwrite(str(tmp_path / "rgb.png"), np.full((10, 12, 3), 90, np.uint8))
-    np.save(tmp_path / "dsm.npy", np.full((5, 6), 3.0, np.float32))
+    np.save(tmp_path / "dsm.npy", np.full((10, 12), 3.0, np.float32))
     with pytest.raises(SceneImportError, match="no GeoTIFF georeference; pass its ground"):
         RastersConfig(tmp_path / "rgb.png", tmp_path / "dsm.npy").build()
-    scene = RastersConfig(tmp_path / "rgb.png", tmp_path / "dsm.npy", gsd=0.2).build()
+    with pytest.warns(SceneImportWarning, match="taken to lie on the orthophoto's grid"):
+        scene = RastersConfig(tmp_path / "rgb.png", tmp_path / "dsm.npy", gsd=0.2).build()
     assert scene.shape == (10, 12) and scene.gsd == 0.2
     assert "origin_crs_m" not in scene.meta
-    assert scene.meta["dsm_resampled"] == "stretched to the orthophoto's extent"
+    assert scene.meta["dsm_placement"] == "assumed aligned"
     np.testing.assert_allclose(scene.dsm + scene.meta["height_shift_m"], 3.0)
+
+
+def test_a_dsm_without_georeference_of_another_size_is_refused_not_stretched(tmp_path, ortho):
+    # It was stretched over the orthophoto's extent, silently.
+    np.save(tmp_path / "dsm.npy", np.full((5, 6), 3.0, np.float32))
+    with pytest.raises(
+        SceneImportError,
+        match=r"the DSM has no georeference, so the DSM .*dsm.npy \(6 x 5 px\) cannot be "
+        r"placed on the orthophoto .*odm_orthophoto.tif \(30 x 20 px\)",
+    ):
+        RastersConfig(ortho, tmp_path / "dsm.npy").build()
 
 
 def test_label_raster_of_another_size_is_refused(tmp_path, ortho):
@@ -228,3 +240,163 @@ def test_a_geokey_directory_shorter_than_it_claims_is_refused(tmp_path):
     tifffile.imwrite(path, np.zeros((4, 4), np.float32), extratags=tags)
     with pytest.raises(SceneImportError, match="damaged GeoKeyDirectory"):
         read_raster(path)
+
+
+# --- GeoTIFFs as GDAL writes them (rasterio): compressions, CRSs, no-data ----------------
+
+
+def _odm_like(tmp_path, *, rgb_kw=None, dsm_kw=None, dsm_crs="EPSG:32632", dsm=None):
+    """An orthophoto (20 x 30 px at 0.25 m), a DSM plane on its grid and labels (ids 0..5)
+    written by rasterio; returns (ortho, dsm, labels) paths."""
+    from tests.fixtures import write_tif
+
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    rgb[..., 0] = np.arange(30, dtype=np.uint8)[None] * 8
+    rgb[..., 1] = 120
+    lab = (np.arange(30)[None, :] // 5 + np.zeros((20, 1), int)).astype(np.uint8)
+    z = plane(20, 30, 0.25) if dsm is None else dsm
+    return (
+        write_tif(tmp_path / "ortho.tif", rgb, **(rgb_kw or {})),
+        write_tif(tmp_path / "dsm.tif", z, crs=dsm_crs, **(dsm_kw or {})),
+        write_tif(tmp_path / "labels.tif", lab, compress="lzw"),
+    )
+
+
+@pytest.mark.parametrize("compress", ["lzw", "deflate"])
+def test_compressed_geotiffs_import_with_their_real_values(tmp_path, compress):
+    ortho, dsm, labels = _odm_like(
+        tmp_path, rgb_kw={"compress": compress}, dsm_kw={"compress": compress}
+    )
+    scene = RastersConfig(ortho, dsm, labels=labels, shift_ground=False).build()
+    assert scene.shape == (20, 30) and scene.gsd == 0.25 and scene.size_m == (7.5, 5.0)
+    assert scene.meta["origin_crs_m"] == [1000.0, 2000.0] and scene.meta["crs"] == "EPSG:32632"
+    np.testing.assert_allclose(scene.dsm, plane(20, 30, 0.25), atol=1e-5)
+    assert scene.class_fractions() == pytest.approx({n: 1 / 6 for n in scene.classes.names})
+    assert scene.meta["dsm_filled_px"] == 0 and "dsm_resampled" not in scene.meta
+
+
+def test_jpeg_compressed_orthophoto_imports(tmp_path):
+    ortho, dsm, labels = _odm_like(
+        tmp_path, rgb_kw={"compress": "jpeg", "photometric": "ycbcr", "tiled": True}
+    )
+    scene = RastersConfig(ortho, dsm, labels=labels).build()
+    assert scene.size_m == (7.5, 5.0) and scene.gsd == 0.25
+    assert abs(int(scene.rgb[..., 1].mean()) - 120) <= 3
+
+
+def test_orthophoto_in_degrees_is_refused_before_it_imports_as_nothing(tmp_path):
+    from rasterio.transform import Affine
+
+    from tests.fixtures import write_tif
+
+    _, dsm, _ = _odm_like(tmp_path)
+    ortho = write_tif(
+        tmp_path / "wgs84.tif", np.zeros((20, 30, 3), np.uint8), crs="EPSG:4326",
+        transform=Affine(5e-6, 0.0, 9.0, 0.0, -5e-6, 45.0),
+    )  # fmt: skip
+    with pytest.raises(
+        SceneImportError, match=r"orthophoto .*wgs84.tif is in EPSG:4326 \(geographic.*"
+        r"gdalwarp -t_srs EPSG:32632 -r bilinear",
+    ):  # fmt: skip
+        RastersConfig(ortho, dsm).build()
+
+
+def test_dsm_in_another_crs_is_refused_naming_both(tmp_path):
+    ortho, dsm, _ = _odm_like(tmp_path, dsm_crs="EPSG:2056")
+    with pytest.raises(SceneImportError) as err:
+        RastersConfig(ortho, dsm).build()
+    text = str(err.value)
+    assert f"orthophoto {ortho} is in EPSG:32632 but the DSM {dsm} in EPSG:2056" in text
+    assert f"gdalwarp -t_srs EPSG:32632 -r bilinear {dsm}" in text
+
+
+def test_label_raster_in_another_crs_or_place_is_refused(tmp_path):
+    from tests.fixtures import X0, Y0, write_tif
+
+    ortho, dsm, _ = _odm_like(tmp_path)
+    lab = np.zeros((20, 30), np.uint8)
+    other = write_tif(tmp_path / "l1.tif", lab, crs="EPSG:2056")
+    with pytest.raises(SceneImportError, match="but the label raster .*l1.tif in EPSG:2056"):
+        RastersConfig(ortho, dsm, labels=other).build()
+    from rasterio.transform import Affine
+
+    moved = write_tif(tmp_path / "l2.tif", lab, transform=Affine(0.25, 0, X0 + 1, 0, -0.25, Y0))
+    with pytest.raises(SceneImportError, match=r"l2.tif lies at \(1001.0, 2000.0, 1008.5"):
+        RastersConfig(ortho, dsm, labels=moved).build()
+
+
+def test_dsm_nodata_is_filled_counted_and_labelled_ignore(tmp_path):
+    z = plane(20, 30, 0.25)
+    z[2:4, 2:5] = -9999.0  # GDAL no-data
+    z[10, 20] = np.nan
+    ortho, dsm, labels = _odm_like(tmp_path, dsm=z, dsm_kw={"nodata": -9999.0})
+    with pytest.warns(SceneImportWarning, match=r"7 of the scene's 600 cells \(1.2%\) have no"):
+        scene = RastersConfig(ortho, dsm, labels=labels, shift_ground=False).build()
+    assert scene.meta["dsm_filled_px"] == 7
+    assert np.all(scene.labels[2:4, 2:5] == IGNORE) and scene.labels[10, 20] == IGNORE
+    assert np.count_nonzero(scene.labels == IGNORE) == 7
+    assert np.isfinite(scene.dsm).all() and scene.dsm.min() > 40  # filled from neighbours
+
+
+def test_dsm_geotiff_without_georeference(tmp_path):
+    from tests.fixtures import write_tif
+
+    ortho, _, _ = _odm_like(tmp_path)
+    same = write_tif(tmp_path / "same.tif", plane(20, 30, 0.25), crs=None, transform=False)
+    with pytest.warns(SceneImportWarning, match="the DSM has no georeference: the DSM"):
+        scene = RastersConfig(ortho, same, shift_ground=False).build()
+    assert scene.meta["dsm_placement"] == "assumed aligned"
+    np.testing.assert_allclose(scene.dsm, plane(20, 30, 0.25), atol=1e-5)
+    small = write_tif(tmp_path / "small.tif", plane(10, 15, 0.5), crs=None, transform=False)
+    with pytest.raises(SceneImportError, match=r"small.tif \(15 x 10 px\) cannot be placed"):
+        RastersConfig(ortho, small).build()
+
+
+def test_cli_prints_the_import_warnings(tmp_path):
+    from semial.cli import app
+
+    z = plane(20, 30, 0.25)
+    z[0, 0] = -9999.0
+    ortho, dsm, labels = _odm_like(tmp_path, dsm=z, dsm_kw={"nodata": -9999.0})
+    out = tmp_path / "scene"
+    args = ["scene", "import", "rasters", "--rgb", str(ortho), "--dsm", str(dsm)]
+    result = CliRunner().invoke(app, [*args, "--labels", str(labels), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "warning: DSM" in result.output and "1 of the scene's 600 cells" in result.output
+    assert "7.5 x 5.0 m" in result.output
+
+
+def test_own_classes_from_a_class_file(tmp_path):
+    from sim3d.classes import read_class_file
+    from tests.fixtures import write_tif
+
+    ortho, dsm, _ = _odm_like(tmp_path)
+    (tmp_path / "classes.toml").write_text(
+        "ignore = 0\n"
+        '[[classes]]\nname = "road"\nid = 10\ncolour = [90, 90, 90]\n'
+        '[[classes]]\nname = "roof"\nid = 20\ncolour = [220, 30, 30]\n'
+    )
+    own = read_class_file(tmp_path / "classes.toml")
+    lab = np.full((20, 30), 10, np.uint8)
+    lab[:, 20:] = 20
+    lab[0, :] = 0
+    labels = write_tif(tmp_path / "own-labels.tif", lab)
+    scene = RastersConfig(ortho, dsm, labels=labels, classes=own).build()
+    assert scene.classes.names == ("road", "roof")
+    assert np.count_nonzero(scene.labels == 0) == 19 * 20  # road: row 0 is ignore
+    assert np.count_nonzero(scene.labels == 1) == 19 * 10
+    assert np.all(scene.labels[0] == IGNORE)
+    # Colour-coded labels by the file's colours, its ignore colour black by default.
+    colours = np.zeros((20, 30, 3), np.uint8)
+    colours[:] = (220, 30, 30)
+    colours[5, 5] = (0, 0, 0)
+    coded = write_tif(tmp_path / "own-colours.tif", colours)
+    scene = RastersConfig(ortho, dsm, labels=coded, classes=own).build()
+    assert np.count_nonzero(scene.labels == 1) == 599 and scene.labels[5, 5] == IGNORE
+    with pytest.raises(SceneImportError, match=r"holds ids 30 \(600 px\) outside the table"):
+        RastersConfig(
+            ortho, dsm, labels=write_tif(tmp_path / "l.tif", lab * 0 + 30), classes=own
+        ).build()
+    out = tmp_path / "scene"
+    scene.save(out)
+    assert Scene.load(out).classes.names == ("road", "roof")
