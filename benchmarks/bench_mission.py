@@ -44,7 +44,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(1)
     config = campaign_preset("quick")
-    area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
+    area, _ = config.evaluation.areas(resolve_scene(config.scene))  # as it always timed
     size = config.mission.image_size
     intr = Intrinsics.from_fov(size, size, config.mission.fov_deg)
     preset = MODEL_PRESETS[config.model]

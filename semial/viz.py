@@ -12,12 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, flown_area
 from semial.campaign.mission import MissionLog
 from semial.config_io import ConfigError
 from semial.mapping import VoxelMap, load_map
 from sim3d.classes import ClassTable
-from sim3d.recipes import resolve_scene
 from sim3d.viz import SceneViewer, colour_map
 
 __all__ = ["LiveMission", "MAP_MODES", "answered_points", "export_run_html", "map_points"]
@@ -67,7 +66,7 @@ class LiveMission:
     """Streams a campaign to a live meshcat viewer on localhost."""
 
     def __init__(self, config: CampaignConfig, update_map_every: int = 3) -> None:
-        area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
+        area = flown_area(config)
         self.classes = area.classes
         self.viewer = SceneViewer()
         self.viewer.show_scene(area)
@@ -115,7 +114,7 @@ def export_run_html(
     run = Path(run)
     config = RunFolder.stored_config(run)
     RunFolder(run, config).state()  # a damaged state.json is refused before any work
-    area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
+    area = flown_area(config)
     m = config.mission
     intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
     paths = sorted((run / "paths").glob("mission_*.npz"))

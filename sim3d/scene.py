@@ -179,16 +179,54 @@ class Scene:
             meta=meta,
         )
 
-    def split(self, test_fraction: float = 0.25) -> tuple[Scene, Scene]:
-        """Disjoint (train, test) sub-scenes: the test area is the eastern strip."""
+    def split(self, test_fraction: float = 0.25, side: str = "east") -> tuple[Scene, Scene]:
+        """Disjoint (train, test) sub-scenes: the test area is the strip of ``test_fraction``
+        of the scene's width (``side`` "east" or "west") or height ("north", "south") along
+        that side, the train area the rest."""
         if not 0 < test_fraction < 1:
             raise SceneError(f"test_fraction must lie in (0, 1), got {test_fraction}")
         sx, sy = self.size_m
-        cut = sx * (1 - test_fraction)
-        return (
-            self.crop(0, 0, cut, sy, name=f"{self.name}-train"),
-            self.crop(cut, 0, sx, sy, name=f"{self.name}-test"),
-        )
+        train, test = f"{self.name}-train", f"{self.name}-test"
+        if side == "east":
+            cut = sx * (1 - test_fraction)
+            return self.crop(0, 0, cut, sy, name=train), self.crop(cut, 0, sx, sy, name=test)
+        if side == "west":
+            cut = sx * test_fraction
+            return self.crop(cut, 0, sx, sy, name=train), self.crop(0, 0, cut, sy, name=test)
+        if side == "north":
+            cut = sy * (1 - test_fraction)
+            return self.crop(0, 0, sx, cut, name=train), self.crop(0, cut, sx, sy, name=test)
+        if side == "south":
+            cut = sy * test_fraction
+            return self.crop(0, cut, sx, sy, name=train), self.crop(0, 0, sx, cut, name=test)
+        raise SceneError(f"side must be east, west, north or south, got {side!r}")
+
+    def hold_out(self, x0: float, y0: float, x1: float, y1: float) -> tuple[Scene, Scene]:
+        """Disjoint (train, test) sub-scenes for a test rectangle [x0, x1] x [y0, y1] metres
+        inside the scene: the test area is the rectangle, the train area the largest of the
+        four strips of the scene beside it (west, east, south or north of it, the first of
+        equal ones in that order), which does not overlap it."""
+        sx, sy = self.size_m
+        if not (0 <= x0 < x1 <= sx and 0 <= y0 < y1 <= sy):
+            raise SceneError(
+                f"the test rectangle x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m does not lie inside "
+                f"the scene {self.name!r} of {sx:g} x {sy:g} m (x 0..{sx:g}, y 0..{sy:g})"
+            )
+        strips = {
+            "west": ((0, 0, x0, sy), x0 * sy),
+            "east": ((x1, 0, sx, sy), (sx - x1) * sy),
+            "south": ((0, 0, sx, y0), y0 * sx),
+            "north": ((0, y1, sx, sy), (sy - y1) * sx),
+        }
+        side = max(strips, key=lambda k: strips[k][1])
+        (a0, b0, a1, b1), _ = strips[side]
+        if min(a1 - a0, b1 - b0) < 2 * self.gsd:
+            raise SceneError(
+                f"the test rectangle x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m leaves no strip of "
+                f"the scene {self.name!r} ({sx:g} x {sy:g} m) to fly beside it; make it smaller"
+            )
+        test = self.crop(x0, y0, x1, y1, name=f"{self.name}-test")
+        return self.crop(a0, b0, a1, b1, name=f"{self.name}-train"), test
 
     # --- files ----------------------------------------------------------------------------
     def save(self, folder: str | os.PathLike, force: bool = False) -> Path:

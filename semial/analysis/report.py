@@ -13,7 +13,8 @@ the clicks and seconds each ``clicks`` group needs to reach the final mIoU of ``
 (:func:`.findings.clicks_to_reach`); the three findings of the reference
 (:mod:`.findings`); what the human images saw, by class and district (:mod:`.seen`); per
 run, the steps each re-training took and the wall time; the class and district mix of the
-flown and the test area.
+flown and the test area. Figures: the curves, and per run its flown paths over the whole
+scene with a held-out test area outlined (``paths_<run>.png``).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from semial.analysis.findings import (
 )
 from semial.analysis.power import paired_interval, seeds_needed
 from semial.analysis.seen import district_raster, human_footprints, seen_shares
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, flown_area
 from semial.campaign.run_folder import RunFolder, RunFolderError
 from semial.labelling.strategies import STRATEGIES
 from semial.storage.arrays import read_arrays
@@ -275,18 +276,28 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     files = sorted((run.root / "paths").glob("mission_*.npz"))
     if not files:
         return None
-    area = _flown_area(run.config)
-    sx, sy = area.size_m
+    from matplotlib.patches import Rectangle
+
+    scene, (dx, dy), test = scene_areas(run.config)
+    sx, sy = scene.size_m
     fig, ax = plt.subplots(figsize=(6, 6 * sy / sx))
-    ax.imshow(area.rgb, extent=(0, sx, 0, sy))
+    ax.imshow(scene.rgb, extent=(0, sx, 0, sy))
+    if test is not None:
+        tx, ty, tw, th = test
+        ax.add_patch(Rectangle((tx, ty), tw, th, fill=True, fc="white", alpha=0.35, lw=0))
+        ax.add_patch(
+            Rectangle((tx, ty), tw, th, fill=False, ec="white", lw=1.5, ls="--", label="test area")
+        )
     colours = plt.cm.plasma(np.linspace(0.1, 0.9, len(files)))
     for f, colour in zip(files, colours, strict=True):
         data = read_arrays(f)
         pts, wps = data["path"], data["waypoints"]
         if len(pts):
-            ax.plot(pts[:, 0], pts[:, 1], color=colour, lw=1.5, label=f.stem.replace("_", " "))
+            ax.plot(
+                pts[:, 0] + dx, pts[:, 1] + dy, color=colour, lw=1.5, label=f.stem.replace("_", " ")
+            )
         if len(wps):
-            ax.scatter(wps[:, 0], wps[:, 1], color=colour, s=12, zorder=3)
+            ax.scatter(wps[:, 0] + dx, wps[:, 1] + dy, color=colour, s=12, zorder=3)
     ax.set_xlim(0, sx)
     ax.set_ylim(0, sy)
     ax.set_xlabel("x east (m)")
@@ -299,14 +310,30 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     return path
 
 
-def _flown_area(config: CampaignConfig) -> Scene:
-    """The area a campaign of ``config`` flies: its scene, or the scene without its held-out
-    test strip where the test set is no separate scene (as :class:`.world.World` has it)."""
+def scene_areas(
+    config: CampaignConfig,
+) -> tuple[Scene, tuple[float, float], tuple[float, float, float, float] | None]:
+    """What the paths figure draws: the campaign's whole scene, the offset (x, y) metres of
+    the flown area's frame in it (paths are stored in that frame) and the held-out test
+    area as (x, y, width, height) metres in the scene's frame (None: a separate test
+    scene)."""
     from sim3d.recipes import resolve_scene
 
-    scene = resolve_scene(config.scene)
     e = config.evaluation
-    return scene if e.scene is not None else scene.split(e.test_fraction)[0]
+    scene = resolve_scene(config.scene)
+    if e.scene is not None:
+        return scene, (0.0, 0.0), None
+    area, test = e.areas(scene)
+    return scene, _offset(area, scene), (*_offset(test, scene), *test.size_m)
+
+
+def _offset(part: Scene, scene: Scene) -> tuple[float, float]:
+    """Where a sub-scene of ``scene`` (``Scene.crop``) has its south-west corner in
+    ``scene``'s frame, metres."""
+    if part is scene:
+        return 0.0, 0.0
+    inner, outer = part.meta.get("offset_m", [0.0, 0.0]), scene.meta.get("offset_m", [0.0, 0.0])
+    return inner[0] - outer[0], inner[1] - outer[1]
 
 
 def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
@@ -326,7 +353,7 @@ def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
         ):  # no human waypoint images, or runs written without their paths
             continue
         if first.scene not in areas:
-            area = _flown_area(first)
+            area = flown_area(first)
             whole = first.evaluation.scene is not None  # the raster is the whole town's
             areas[first.scene] = (area, district_raster(area) if whole else None)
         area, districts = areas[first.scene]

@@ -217,11 +217,17 @@ def scene_roles(config: CampaignConfig) -> list[str]:
     """What the campaign flies, is scored on and pre-trains on, one line each; a warning
     line where an imported scene (a folder) is scored on a procedural test town."""
     e = config.evaluation
-    test = (
-        f"a held-out strip of {config.scene!r} ({e.test_fraction:.0%} of its width, not flown)"
-        if e.scene is None
-        else repr(e.scene)
-    )
+    if e.scene is not None:
+        test = repr(e.scene)
+    elif e.test_rect is not None:
+        test = f"a held-out area of {config.scene!r} ({e.held_out_area(config.scene)}, not flown)"
+    else:
+        share = "width" if e.test_side in ("east", "west") else "height"
+        side = "" if e.test_side == "east" else f", its {e.test_side}ern side"
+        test = (
+            f"a held-out strip of {config.scene!r} ({e.test_fraction:.0%} of its {share}{side}, "
+            "not flown)"
+        )
     w = config.pretrain.weights
     start = (
         f"starting from the weights {w!r}" if w else f"pre-training on {config.pretrain.scene!r}"

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import field, replace
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -34,6 +34,9 @@ from semial.pretrain import PretrainConfig
 from semial.registry import PluginError
 from sim3d.flight import FlightConfig
 
+if TYPE_CHECKING:
+    from sim3d.scene import Scene
+
 __all__ = [
     "CampaignConfig",
     "ClickConfig",
@@ -46,7 +49,9 @@ __all__ = [
     "PRESET_DESCRIPTIONS",
     "PretrainConfig",
     "RetrainingConfig",
+    "campaign_areas",
     "campaign_preset",
+    "flown_area",
     "merge_overrides",
     "resolve_threads",
     "with_overrides",
@@ -97,10 +102,19 @@ class EvaluationConfig:
 
     scene: str | None = None
     """Scene folder or recipe of the test area (a separate town with the flown one's kind of
-    content); None: the eastern strip of the campaign's scene (``test_fraction``), which
-    is then not flown."""
+    content); None: a held-out area of the campaign's scene, which is then not flown: the
+    strip of ``test_fraction`` along its ``test_side``, or ``test_rect``."""
     test_fraction: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.25
-    """Without ``scene``: share of the scene's width kept as the test area, in (0, 1)."""
+    """Without ``scene``: share of the scene's width (``test_side`` east or west) or height
+    (north or south) kept as the test area, in (0, 1)."""
+    test_side: Literal["east", "west", "north", "south"] = "east"
+    """Without ``scene``: the side of the scene whose strip is the test area; the flown
+    area is the rest."""
+    test_rect: tuple[float, float, float, float] | None = None
+    """Without ``scene``, in place of a strip: the test area as a rectangle (xmin, ymin,
+    xmax, ymax) in metres of the scene frame (x east, y north from its south-west corner);
+    the flown area is then the largest of the four strips of the scene beside it (west,
+    east, south or north of it), which does not overlap it."""
     num_images: Annotated[int, Field(ge=1)] = 24
     """Test images rendered at random nadir poses over the test area (the same in every
     mission and run), each view wholly inside the area."""
@@ -115,6 +129,36 @@ class EvaluationConfig:
     footprints' class mix on the ground is the area's (``num_images`` and ``random_yaw``
     are then not used). The images' pixel mix still differs: seen at an angle, tall
     objects hide the ground behind them."""
+
+    def __post_init__(self) -> None:
+        if self.scene is not None and (self.test_side != "east" or self.test_rect is not None):
+            key = "test_rect" if self.test_rect is not None else "test_side"
+            raise ValueError(
+                f"{key}: a held-out area of the campaign's scene, but evaluation.scene "
+                f"{self.scene!r} names a test scene; set evaluation.scene=none to hold one out"
+            )
+        if self.test_rect is not None:
+            x0, y0, x1, y1 = self.test_rect
+            if not (0 <= x0 < x1 and 0 <= y0 < y1):
+                raise ValueError(
+                    f"test_rect: {list(self.test_rect)} must be [xmin, ymin, xmax, ymax] "
+                    "metres with 0 <= xmin < xmax and 0 <= ymin < ymax"
+                )
+
+    def areas(self, scene: Scene) -> tuple[Scene, Scene]:
+        """(flown area, test area) of ``scene`` for a held-out test area (``scene`` None):
+        the strip of ``test_fraction`` along ``test_side``, or ``test_rect``; each a
+        sub-scene in its own frame, its offset in ``scene``'s in ``meta["offset_m"]``."""
+        if self.test_rect is not None:
+            return scene.hold_out(*self.test_rect)
+        return scene.split(self.test_fraction, self.test_side)
+
+    def held_out_area(self, scene_spec: str) -> str:
+        """The held-out test area in words, for messages: "the eastern 25% of 'town'"."""
+        if self.test_rect is not None:
+            x0, y0, x1, y1 = self.test_rect
+            return f"the rectangle x {x0:g}..{x1:g} m, y {y0:g}..{y1:g} m of {scene_spec!r}"
+        return f"the {self.test_side}ern {self.test_fraction:.0%} of {scene_spec!r}"
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -308,6 +352,31 @@ class CampaignConfig:
         """The config of plain data (a ``config.toml``, current: an earlier semial's is
         brought up to date once by ``semial upgrade``, :mod:`semial.campaign.upgrade`)."""
         return from_plain(cls, data)
+
+
+def flown_area(config: CampaignConfig) -> Scene:
+    """The area a campaign of ``config`` flies (as :func:`campaign_areas` gives it, without
+    loading a test scene): its scene, or the scene less its held-out test area."""
+    from sim3d.recipes import resolve_scene
+
+    scene = resolve_scene(config.scene)
+    return scene if config.evaluation.scene is not None else config.evaluation.areas(scene)[0]
+
+
+def campaign_areas(config: CampaignConfig) -> tuple[Scene, Scene, Scene]:
+    """The scene of ``config``, the area flown and the test area: a held-out area of the
+    scene (``evaluation.scene`` None: a strip or a rectangle, ``EvaluationConfig.areas``)
+    or the whole scene and a test scene of the same classes."""
+    from sim3d.recipes import resolve_scene
+
+    e = config.evaluation
+    scene = resolve_scene(config.scene)
+    if e.scene is None:
+        return scene, *e.areas(scene)
+    test_area = resolve_scene(e.scene)
+    if test_area.classes != scene.classes:
+        raise ValueError(f"the test scene {e.scene!r} has other classes than {config.scene!r}")
+    return scene, scene, test_area
 
 
 def resolve_threads(threads: int) -> int:

@@ -4,11 +4,16 @@ set.
 
 Test set: nadir views at ``evaluation.altitude_m`` of the test area: a separate scene
 (``evaluation.scene``, e.g. another town of the same recipe, so that its districts and
-classes mix like the flown area's) or else the eastern strip of the campaign's scene, which
-is then not flown. ``layout = "random"``: ``num_images`` views wholly inside the area,
-north-up like the mission's images unless ``random_yaw``, their poses from one fixed seed,
-so every run and planner is scored on the same images; ``layout = "tiled"``: the
-non-overlapping footprints that tile the area, so the test pixels mix like the area's.
+classes mix like the flown area's) or else a held-out area of the campaign's scene, which
+is then not flown: a strip along any side (``test_side``, ``test_fraction``; the eastern
+25 % by default) or a rectangle (``test_rect``), :meth:`EvaluationConfig.areas`. A flown
+area, a test area, test images or dense validation views without a labelled pixel are
+refused when the world is built, before anything is flown.
+
+Test views, ``layout = "random"``: ``num_images`` views wholly inside the area, north-up
+like the mission's images unless ``random_yaw``, their poses from one fixed seed, so every
+run and planner is scored on the same images; ``layout = "tiled"``: the non-overlapping
+footprints that tile the area, so the test pixels mix like the area's.
 
 Validation set: ``validation_images`` densely labelled nadir views of the flown area at the
 mission altitude, at random poses or one per cell of a grid (``validation_layout``), from a
@@ -22,7 +27,7 @@ import math
 
 import numpy as np
 
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, campaign_areas
 from semial.campaign.protocol import start_position
 from semial.campaign.seeds import VALIDATION_STREAM, seed_stream
 from semial.mapping import VoxelMap
@@ -31,7 +36,6 @@ from semial.planning import PlanningContext
 from semial.pretrain import random_poses, render_labelled_set
 from semial.training import LabelledSet
 from sim3d.camera import Intrinsics, camera_pose
-from sim3d.recipes import resolve_scene
 from sim3d.render import Renderer
 from sim3d.scene import Scene, SceneError
 
@@ -61,7 +65,7 @@ class World:
 
     def __init__(self, config: CampaignConfig) -> None:
         m = config.mission
-        self.scene, self.area, self.test_area = _areas(config)
+        self.scene, self.area, self.test_area = campaign_areas(config)
         _check_labelled(config, self.area, self.test_area)
         self.intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
         self.renderer = Renderer(self.area)
@@ -78,6 +82,7 @@ class World:
         self.validation: LabelledSet = render_labelled_set(
             self.area, poses, self.intrinsics, self.renderer
         )
+        _check_rendered(config, self.test_labels, self.validation)
 
     def mixes(self) -> dict:
         """Class mix of the flown area, the test area and the test images, and the district
@@ -134,28 +139,41 @@ def _check_labelled(config: CampaignConfig, area: Scene, test_area: Scene) -> No
             "its labels"
         )
     if not (test_area.labels != IGNORE_INDEX).any():
-        where = (
-            f"the eastern {config.evaluation.test_fraction:.0%} of {config.scene!r}"
-            if config.evaluation.scene is None
-            else repr(config.evaluation.scene)
-        )
         raise SceneError(
-            f"the test area ({where}) has no labelled pixel, so nothing could be scored; "
-            "set evaluation.test_fraction or evaluation.scene to a labelled area"
+            f"the test area ({_test_area_words(config)}) has no labelled pixel, so nothing "
+            f"could be scored; {_TEST_FIX}"
         )
 
 
-def _areas(config: CampaignConfig) -> tuple[Scene, Scene, Scene]:
-    """The scene, the area flown and the test area: a held-out strip of the scene
-    (``evaluation.scene`` None) or a test scene of the same classes."""
+_TEST_FIX = (
+    "set evaluation.test_side and evaluation.test_fraction, or evaluation.test_rect "
+    "(metres), to a labelled part of the scene, or evaluation.scene to a labelled test scene"
+)
+
+
+def _test_area_words(config: CampaignConfig) -> str:
     e = config.evaluation
-    scene = resolve_scene(config.scene)
-    if e.scene is None:
-        return scene, *scene.split(e.test_fraction)
-    test_area = resolve_scene(e.scene)
-    if test_area.classes != scene.classes:
-        raise ValueError(f"the test scene {e.scene!r} has other classes than {config.scene!r}")
-    return scene, scene, test_area
+    return e.held_out_area(config.scene) if e.scene is None else repr(e.scene)
+
+
+def _check_rendered(config: CampaignConfig, test_labels: np.ndarray, validation) -> None:
+    """SceneError before anything is flown when the test images or the dense validation
+    views see no labelled pixel although their areas hold some (labels only near the edges,
+    which the views keep a margin from)."""
+    if not (test_labels != IGNORE_INDEX).any():
+        raise SceneError(
+            f"the {len(test_labels)} test images of the test area ({_test_area_words(config)}) "
+            f"see no labelled pixel, so nothing could be scored; {_TEST_FIX}"
+        )
+    if config.validation == "dense" and not any(
+        (s.labels != IGNORE_INDEX).any() for s in validation
+    ):
+        raise SceneError(
+            f"the {len(validation)} validation views of the flown area of {config.scene!r} see "
+            "no labelled pixel, so re-training could not stop early; label the flown area, "
+            "move the test area (evaluation.test_side, evaluation.test_rect) or validate on "
+            "the campaign's own labels (validation=held_out)"
+        )
 
 
 def held_out_images(config: CampaignConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +182,7 @@ def held_out_images(config: CampaignConfig) -> tuple[np.ndarray, np.ndarray]:
     (N, H, W) uint8."""
     m = config.mission
     intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)
-    return _test_images(config, _areas(config)[2], intrinsics)
+    return _test_images(config, campaign_areas(config)[2], intrinsics)
 
 
 def nadir_views(

@@ -65,7 +65,8 @@ class Deployment:
     """Scene folder or recipe name flown in this deployment."""
     test_scene: str | None = None
     """Where the deployment's world is scored: a scene of its own (e.g. ``study-test``), or
-    None: a held-out strip of ``scene`` (``evaluation.test_fraction``)."""
+    None: a held-out area of ``scene`` (``evaluation.test_side``, ``test_fraction`` or
+    ``test_rect``)."""
 
 
 @config_dataclass(frozen=True, config=STRICT)

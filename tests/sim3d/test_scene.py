@@ -157,3 +157,37 @@ def test_content_hash_follows_the_rasters_not_the_name():
     dsm[0, 0] += 0.01
     assert Scene(a.rgb, dsm, a.labels, a.gsd).content_hash() != a.content_hash()
     assert Scene(a.rgb, a.dsm, a.labels, 0.25).content_hash() != a.content_hash()
+
+
+@pytest.mark.parametrize(
+    "side, train_cols, train_rows, test_offset",
+    [
+        ("east", slice(0, 24), slice(0, 20), [12.0, 0.0]),
+        ("west", slice(6, 30), slice(0, 20), [0.0, 0.0]),
+        ("north", slice(0, 30), slice(4, 20), [0.0, 8.0]),  # row 0 is the northern edge
+        ("south", slice(0, 30), slice(0, 16), [0.0, 0.0]),
+    ],
+)
+def test_split_on_every_side(side, train_cols, train_rows, test_offset):
+    s = make_scene()  # 30 x 20 px at 0.5 m: 15 x 10 m
+    train, test = s.split(0.2, side)
+    np.testing.assert_array_equal(train.rgb, s.rgb[train_rows, train_cols])
+    assert test.meta["offset_m"] == test_offset
+    assert train.shape[0] * train.shape[1] + test.shape[0] * test.shape[1] == 600
+    with pytest.raises(SceneError, match="side must be east, west, north or south"):
+        s.split(0.2, "up")
+
+
+def test_hold_out_a_rectangle_flies_the_largest_strip_beside_it():
+    s = make_scene()  # 15 x 10 m
+    train, test = s.hold_out(2.0, 3.0, 6.0, 7.0)
+    assert test.size_m == (4.0, 4.0) and test.meta["offset_m"] == [2.0, 3.0]
+    np.testing.assert_array_equal(test.labels, s.labels[6:14, 4:12])
+    # east of it: 9 x 10 m, larger than west (2 x 10), south (15 x 3) or north (15 x 3)
+    assert train.size_m == (9.0, 10.0) and train.meta["offset_m"] == [6.0, 0.0]
+    train, _ = s.hold_out(0.0, 0.0, 15.0, 4.0)  # the southern 4 m: the north flies
+    assert train.size_m == (15.0, 6.0) and train.meta["offset_m"] == [0.0, 4.0]
+    with pytest.raises(SceneError, match=r"does not lie inside the scene 'tiny' of 15 x 10 m"):
+        s.hold_out(10.0, 0.0, 16.0, 5.0)
+    with pytest.raises(SceneError, match="leaves no strip"):
+        s.hold_out(0.0, 0.0, 14.8, 9.8)

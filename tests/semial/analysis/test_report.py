@@ -241,3 +241,19 @@ def test_a_sweep_over_another_key_is_reported_per_value_not_pooled(tmp_path):
         "0.500 | 0.100 |" in lines
     )
     assert "## At retraining.steps=30" in lines and "## At retraining.steps=40" in lines
+
+
+def test_the_paths_figure_outlines_the_held_out_test_area(runs, tmp_path):
+    from semial.analysis.report import scene_areas
+
+    smoke = campaign_preset("smoke")  # a 120 m scene, its eastern quarter held out
+    scene, offset, test = scene_areas(smoke)
+    assert scene.size_m == pytest.approx((120.0, 120.0))
+    assert offset == (0.0, 0.0) and test == pytest.approx((90.0, 0.0, 30.0, 120.0))
+    west = with_overrides(smoke, {"evaluation": {"test_side": "west", "test_fraction": 0.5}})
+    _, offset, test = scene_areas(west)  # paths of the eastern half, drawn in the scene
+    assert offset == pytest.approx((60.0, 0.0)) and test == pytest.approx((0.0, 0.0, 60.0, 120.0))
+    rect = with_overrides(smoke, {"evaluation": {"test_rect": [10.0, 20.0, 40.0, 60.0]}})
+    _, offset, test = scene_areas(rect)
+    assert offset == pytest.approx((40.0, 0.0)) and test == pytest.approx((10.0, 20.0, 30.0, 40.0))
+    assert scene_areas(campaign_preset("quick"))[2] is None  # a separate test town

@@ -42,3 +42,53 @@ def test_scene_roles_name_the_test_set_and_warn_of_a_procedural_one(tmp_path):
     assert scene_roles(quick) == [
         "flying 'default'; test set: 'default-test'; pre-training on 'source'"
     ]
+
+
+def test_the_test_area_is_a_strip_on_any_side_or_a_rectangle(tmp_path):
+    import pytest
+
+    from semial.campaign.config import campaign_areas
+    from semial.config_io import ConfigError
+
+    folder = make_scene(h=40, w=60, gsd=0.5).save(tmp_path / "mine")  # 30 x 20 m
+    own = with_overrides(campaign_preset("quick"), {"scene": str(folder)})
+    assert own.evaluation.test_side == "east" and own.evaluation.test_rect is None
+    west = with_overrides(own, {"evaluation": {"test_side": "west", "test_fraction": 0.4}})
+    _, area, test = campaign_areas(west)
+    assert test.size_m == (12.0, 20.0) and test.meta["offset_m"] == [0.0, 0.0]
+    assert area.size_m == (18.0, 20.0) and area.meta["offset_m"] == [12.0, 0.0]
+    (line,) = scene_roles(west)
+    assert (
+        "a held-out strip of" in line and "(40% of its width, its western side, not flown)" in line
+    )
+    rect = with_overrides(own, {"evaluation": {"test_rect": [20.0, 0.0, 30.0, 10.0]}})
+    _, area, test = campaign_areas(rect)
+    assert test.size_m == (10.0, 10.0) and test.meta["offset_m"] == [20.0, 0.0]
+    assert area.size_m == (20.0, 20.0) and area.meta["offset_m"] == [0.0, 0.0]  # west of it
+    assert "(the rectangle x 20..30 m, y 0..10 m of" in scene_roles(rect)[0]
+    north = with_overrides(own, {"evaluation": {"test_side": "north"}})
+    assert "(25% of its height, its northern side, not flown)" in scene_roles(north)[0]
+    # Refused before anything runs, naming the key: a rectangle beside a test scene, a
+    # rectangle upside down, a side that does not exist.
+    quick = campaign_preset("quick")
+    with pytest.raises(ConfigError, match="test_side: a held-out area .* evaluation.scene=none"):
+        with_overrides(quick, {"evaluation": {"test_side": "west"}})
+    with pytest.raises(ConfigError, match=r"test_rect: \[5.0, 0.0, 1.0, 3.0\] must be"):
+        with_overrides(own, {"evaluation": {"test_rect": [5.0, 0.0, 1.0, 3.0]}})
+    with pytest.raises(ConfigError, match="evaluation.test_side"):
+        with_overrides(own, {"evaluation": {"test_side": "up"}})
+    outside = with_overrides(own, {"evaluation": {"test_rect": [20.0, 0.0, 40.0, 10.0]}})
+    with pytest.raises(ValueError, match="does not lie inside the scene"):
+        campaign_areas(outside)
+
+
+def test_the_default_test_area_is_the_eastern_quarter_as_before(tmp_path):
+    folder = make_scene(h=40, w=60, gsd=0.5).save(tmp_path / "mine")
+    config = with_overrides(campaign_preset("quick"), {"scene": str(folder)})
+    from semial.campaign.config import campaign_areas
+
+    scene, area, test = campaign_areas(config)
+    old_area, old_test = scene.split(0.25)  # what every committed result was scored on
+    assert test.content_hash() == old_test.content_hash()
+    assert area.content_hash() == old_area.content_hash()
+    assert "test_rect" not in config.to_dict()["evaluation"]  # TOML holds no None

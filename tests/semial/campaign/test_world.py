@@ -132,3 +132,61 @@ def test_a_scene_without_labels_where_they_are_needed_is_refused_before_flying(
     )
     with pytest.raises(SceneError, match=match):
         World(config)
+
+
+def _smoke_with_labels(tmp_path, keep):
+    """The smoke scene (120 x 120 m at 0.4 m) saved with its labels kept only where
+    ``keep`` (300, 300) bool is True -> the campaign config flying it, scored on a held-out
+    area of its own."""
+    from sim3d.recipes import resolve_scene
+    from sim3d.scene import Scene
+
+    smoke = resolve_scene("smoke")
+    labels = np.where(keep, smoke.labels, IGNORE_INDEX).astype(np.uint8)
+    scene = Scene(smoke.rgb, smoke.dsm, labels, smoke.gsd, smoke.classes, "partly")
+    folder = scene.save(tmp_path / "scene")
+    return with_overrides(campaign_preset("smoke"), {"scene": str(folder)})
+
+
+def test_an_unlabelled_east_is_refused_naming_the_area_and_the_fix(tmp_path):
+    from sim3d.scene import SceneError
+
+    keep = np.zeros((300, 300), bool)
+    keep[:, :200] = True  # the eastern third unlabelled: the default test strip sees nothing
+    config = _smoke_with_labels(tmp_path, keep)
+    with pytest.raises(SceneError) as err:
+        World(config)
+    text = str(err.value)
+    assert text.startswith("the test area (the eastern 25% of ") and "no labelled pixel" in text
+    assert "evaluation.test_side" in text and "evaluation.test_rect" in text
+    # The fix it names works: the western strip is labelled, and so is the rest.
+    west = World(with_overrides(config, {"evaluation": {"test_side": "west"}}))
+    assert west.test_area.meta["offset_m"] == [0.0, 0.0]
+    assert west.area.meta["offset_m"] == pytest.approx([30.0, 0.0])
+    assert (west.test_labels != IGNORE_INDEX).mean() > 0.5  # views reach past the strip
+
+
+def test_test_images_that_see_no_label_are_refused(tmp_path):
+    from sim3d.scene import SceneError
+
+    keep = np.zeros((300, 300), bool)
+    keep[:, 0] = True  # a test scene labelled on its western edge alone, outside every view
+    test_scene = _smoke_with_labels(tmp_path, keep).scene
+    config = with_overrides(
+        campaign_preset("smoke"), {"evaluation": {"scene": test_scene, "altitude_m": 10.0}}
+    )
+    with pytest.raises(SceneError, match=r"the 6 test images of the test area \('.*scene'\) see"):
+        World(config)
+
+
+def test_validation_views_that_see_no_label_are_refused(tmp_path):
+    from sim3d.scene import SceneError
+
+    keep = np.zeros((300, 300), bool)
+    keep[:, 225:] = True  # the test strip
+    keep[:2, :] = True  # and the northern edge of the flown area, which no view sees
+    config = _smoke_with_labels(tmp_path, keep)
+    with pytest.raises(SceneError, match="the 4 validation views of the flown area of"):
+        World(config)
+    # held-out validation reads the campaign's own labels, not these views
+    World(with_overrides(config, {"validation": "held_out"}))
