@@ -6,6 +6,12 @@ A scene spec given by a user is one of: a scene folder (with scene.toml), a reci
 the recipe's content and the generator's version (``sim3d.town.GENERATOR_VERSION``), so the
 same recipe is built once, concurrent processes wait for one build, and an upgraded
 generator never serves an old scene.
+
+A recipe may name a class file (``classes = "classes.toml"``, relative to the recipe's
+folder; :func:`sim3d.classes.read_class_file`): the town is then labelled in that file's
+classes, each taking the town classes of its ``town`` list (the others become ignore), so
+that a model pre-trained on it predicts the classes of an own data set imported with the
+same file. Its content is part of the cache key.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import os
 import tomllib
 from pathlib import Path
 
+from sim3d.classes import POTSDAM, ClassFile, ClassTable, read_class_file
 from sim3d.files import locked
 from sim3d.scene import Scene, SceneError
 
@@ -24,7 +31,9 @@ __all__ = [
     "cache_dir",
     "check_scene",
     "load_recipe",
+    "recipe_classes",
     "resolve_scene",
+    "scene_classes",
     "town_config",
 ]
 
@@ -75,7 +84,30 @@ def load_recipe(spec: str | os.PathLike) -> dict:
     if not isinstance(recipe.get("town"), dict):
         raise SceneError(f"recipe {path} has no [town] table; see scenes/default.toml")
     recipe.setdefault("name", path.stem)
+    if "classes" in recipe:
+        if not isinstance(recipe["classes"], str):
+            raise SceneError(f"recipe {path}: classes must name a class file (a path), got "
+                             f"{recipe['classes']!r}")  # fmt: skip
+        recipe["classes"] = str((path.parent / recipe["classes"]).absolute())
     return recipe
+
+
+def recipe_classes(recipe: dict) -> ClassFile | None:
+    """The class file a loaded recipe names (None: the town's own Potsdam classes);
+    SceneError if it cannot be read or names no town class."""
+    if "classes" not in recipe:
+        return None
+    try:
+        classes = read_class_file(recipe["classes"])
+    except ValueError as err:
+        raise SceneError(f"recipe {recipe['name']!r}: {err}") from None
+    if not classes.town:
+        raise SceneError(
+            f"recipe {recipe['name']!r}: the class file {recipe['classes']} gives no class a "
+            "town list, so every pixel of the town would be ignore; add town = [...] (the "
+            "town's classes each class takes) to its classes"
+        )
+    return classes
 
 
 def town_config(recipe: dict):
@@ -90,13 +122,14 @@ def town_config(recipe: dict):
 
 
 def build_recipe(recipe: dict) -> Scene:
+    classes = recipe_classes(recipe)
     scene = town_config(recipe).build()
     return Scene(
         scene.rgb,
         scene.dsm,
-        scene.labels,
+        scene.labels if classes is None else classes.from_town(scene.labels),
         scene.gsd,
-        scene.classes,
+        scene.classes if classes is None else classes.table,
         recipe["name"],
         dict(scene.meta, recipe=recipe["name"]),
     )
@@ -117,7 +150,26 @@ def check_scene(spec: str | os.PathLike) -> None:
         return
     if path.is_dir():
         raise SceneError(f"{path} is a folder but not a scene folder (no scene.toml)")
-    town_config(load_recipe(spec))
+    recipe = load_recipe(spec)
+    town_config(recipe)
+    recipe_classes(recipe)
+
+
+def scene_classes(spec: str | os.PathLike) -> ClassTable:
+    """The classes of the scene ``spec`` names, read without building or loading it: a
+    scene folder's scene.toml, or a recipe's class file (the Potsdam classes without
+    one)."""
+    path = Path(spec)
+    if _is_file(path / "scene.toml", spec):
+        try:
+            return ClassTable.from_dict(tomllib.loads((path / "scene.toml").read_text())["classes"])
+        except (tomllib.TOMLDecodeError, UnicodeError, LookupError, TypeError, ValueError) as err:
+            raise SceneError(
+                f"{path / 'scene.toml'} is damaged ({type(err).__name__}: {err}); rebuild or "
+                "re-import the scene"
+            ) from None
+    classes = recipe_classes(load_recipe(spec))
+    return POTSDAM if classes is None else classes.table
 
 
 def resolve_scene(spec: str | os.PathLike, use_cache: bool = True) -> Scene:
@@ -131,6 +183,9 @@ def resolve_scene(spec: str | os.PathLike, use_cache: bool = True) -> Scene:
     from sim3d.town import GENERATOR_VERSION
 
     key = repr((sorted(recipe["town"].items()), GENERATOR_VERSION))
+    classes = recipe_classes(recipe)
+    if classes is not None:  # recipes without one keep the keys they always had
+        key = repr((key, sorted(classes.to_dict().items())))
     digest = hashlib.sha1(key.encode()).hexdigest()[:10]
     cached = cache_dir() / "scenes" / f"{recipe['name']}-{digest}"
     if not use_cache:

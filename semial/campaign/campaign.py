@@ -22,7 +22,7 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, check_classes
 from semial.campaign.knowledge import buffer_class_counts, overview_prior
 from semial.campaign.mission import FlightPlan, MissionLog, Perception, Sensor, fly_mission
 from semial.campaign.protocol import mission_planner
@@ -273,6 +273,7 @@ def run_campaign(
     for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
         if spec is not None:
             check_scene(spec)
+    check_classes(stored)
     where = resolve_device(device)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,

@@ -51,6 +51,7 @@ __all__ = [
     "RetrainingConfig",
     "campaign_areas",
     "campaign_preset",
+    "check_classes",
     "flown_area",
     "merge_overrides",
     "resolve_threads",
@@ -377,6 +378,39 @@ def campaign_areas(config: CampaignConfig) -> tuple[Scene, Scene, Scene]:
     if test_area.classes != scene.classes:
         raise ValueError(f"the test scene {e.scene!r} has other classes than {config.scene!r}")
     return scene, scene, test_area
+
+
+def check_classes(config: CampaignConfig) -> None:
+    """SceneError, before anything runs, where the classes of the scenes a campaign uses
+    differ: its test scene's, or those of the model it starts from (the pre-training
+    scene's, or the ``pretrain.weights`` checkpoint's names) from the flown scene's. An own
+    class table pre-trains on a recipe that names the same class file."""
+    from semial.model import load_checkpoint
+    from sim3d.recipes import scene_classes
+    from sim3d.scene import SceneError
+
+    names = scene_classes(config.scene).names
+    p = config.pretrain
+    if config.evaluation.scene is not None:
+        test = scene_classes(config.evaluation.scene).names
+        if test != names:
+            raise SceneError(
+                f"the test scene {config.evaluation.scene!r} has the classes "
+                f"{', '.join(test)}, the scene {config.scene!r} {', '.join(names)}; score it on "
+                "a scene of its classes, or on a held-out area of its own (evaluation.scene=none)"
+            )
+    if p.weights is not None:
+        start, where = load_checkpoint(p.weights).class_names, f"the weights {p.weights!r}"
+    else:
+        start, where = scene_classes(p.scene).names, f"the pre-training scene {p.scene!r}"
+    if start and tuple(start) != names:
+        raise SceneError(
+            f"the scene {config.scene!r} has the classes {', '.join(names)}, but {where} "
+            f"{', '.join(start)}: the model would predict other classes. Pre-train on a recipe "
+            'that names the scene\'s class file (classes = "..." in the recipe; '
+            "--set pretrain.scene=RECIPE.toml), or give weights of these classes "
+            "(pretrain.weights); docs/how-to/own-data.md"
+        )
 
 
 def resolve_threads(threads: int) -> int:

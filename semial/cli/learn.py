@@ -35,6 +35,7 @@ def pretrain(
     from semial.model.device import resolve_device
     from semial.pretrain import PretrainConfig, domain_gap
     from semial.training.presets import MODEL_PRESETS
+    from sim3d.classes import POTSDAM
     from sim3d.files import check_output_file
     from sim3d.recipes import check_scene
 
@@ -54,6 +55,9 @@ def pretrain(
     typer.echo(
         f"wrote {path}: {report['epochs_run']} epochs, val mIoU {report['best_val_miou']:.3f}"
     )
+    if ckpt.class_names != POTSDAM.names:  # the gap towns are labelled in the Potsdam classes
+        typer.echo("domain gap: not measured (the gap towns have other classes than the model)")
+        return
     gap = domain_gap(ckpt.model, model_preset, image_size=size, fov_deg=fov, num_images=gap_images)
     typer.echo(
         f"domain gap: mIoU {gap['source']:.3f} on source-style images, "

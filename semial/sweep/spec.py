@@ -193,7 +193,9 @@ def _refuse_overlap(where: str, table: str, fixed: dict, grid: dict) -> None:
 
 
 def _check_scenes(where: str, config: CampaignConfig) -> None:
-    """Every scene a trial names exists (a folder or recipe), checked before Ray starts."""
+    """Every scene a trial names exists (a folder or recipe) and has the flown scene's
+    classes, checked before Ray starts."""
+    from semial.campaign.config import check_classes
     from sim3d.errors import UserError
     from sim3d.recipes import check_scene
 
@@ -207,6 +209,10 @@ def _check_scenes(where: str, config: CampaignConfig) -> None:
                 check_scene(spec)
             except UserError as err:
                 raise ConfigError(f"{where}: {key}: {err}") from None
+    try:
+        check_classes(config)  # a model and test scene of the flown scene's classes
+    except UserError as err:
+        raise ConfigError(f"{where}: {err}") from None
 
 
 def _absolute_paths(config: CampaignConfig) -> CampaignConfig:

@@ -1,5 +1,6 @@
 """Scene recipes: lookup by name or file, refusal of damaged recipes, the content-keyed cache."""
 
+import numpy as np
 import pytest
 
 import sim3d.recipes as recipes
@@ -172,3 +173,54 @@ def test_a_scene_name_the_file_system_cannot_look_up_is_a_scene_error():
         for look_up in (check_scene, resolve_scene):
             with pytest.raises(SceneError, match=r"cannot look up the scene 'a{60}\.\.\.'|'b{60}"):
                 look_up(spec)
+
+
+OWN = """ignore = 0
+[[classes]]
+name = "ground"
+id = 1
+colour = [128, 128, 128]
+town = ["impervious", "low_vegetation"]
+[[classes]]
+name = "roof"
+id = 2
+colour = [200, 0, 0]
+town = ["building"]
+"""
+
+
+def test_a_recipe_with_a_class_file_is_labelled_in_its_classes(tmp_path, builds):
+    from sim3d.classes import IGNORE, POTSDAM
+    from sim3d.recipes import scene_classes
+
+    plain = resolve_scene(tiny_recipe(tmp_path))
+    (tmp_path / "own").mkdir()
+    (tmp_path / "own" / "classes.toml").write_text(OWN)
+    path = tiny_recipe(tmp_path / "own", name="tiny-own")
+    path.write_text(path.read_text().replace("[town]", 'classes = "classes.toml"\n\n[town]'))
+    assert scene_classes(path).names == ("ground", "roof")  # read without building
+    assert scene_classes(tiny_recipe(tmp_path)) == POTSDAM
+    own = resolve_scene(path)
+    assert own.classes.names == ("ground", "roof")
+    np.testing.assert_array_equal(own.rgb, plain.rgb)  # the same town, other labels
+    for k, name in ((0, "impervious"), (0, "low_vegetation"), (1, "building")):
+        assert np.all(own.labels[plain.labels == POTSDAM.index(name)] == k)
+    others = np.isin(plain.labels, [POTSDAM.index(n) for n in ("tree", "car", "clutter")])
+    assert others.any() and np.all(own.labels[others] == IGNORE)
+    assert builds == ["tiny", "tiny-own"]  # a cache key of its own
+    # The class file's content is in the key: a changed file builds again.
+    (tmp_path / "own" / "classes.toml").write_text(OWN.replace('"roof"', '"building"'))
+    assert resolve_scene(path).classes.names == ("ground", "building")
+    assert builds == ["tiny", "tiny-own", "tiny-own"]
+
+
+def test_a_recipe_class_file_is_checked_before_building(tmp_path, builds):
+    path = tiny_recipe(tmp_path)
+    path.write_text(path.read_text().replace("[town]", 'classes = "missing.toml"\n\n[town]'))
+    with pytest.raises(SceneError, match="cannot read the class file .*missing.toml"):
+        check_scene(path)
+    (tmp_path / "missing.toml").write_text(OWN.replace('town = ["building"]\n', "").replace(
+        'town = ["impervious", "low_vegetation"]\n', ""))  # fmt: skip
+    with pytest.raises(SceneError, match="gives no class a town list"):
+        check_scene(path)
+    assert builds == []

@@ -92,3 +92,30 @@ def test_the_default_test_area_is_the_eastern_quarter_as_before(tmp_path):
     assert test.content_hash() == old_test.content_hash()
     assert area.content_hash() == old_area.content_hash()
     assert "test_rect" not in config.to_dict()["evaluation"]  # TOML holds no None
+
+
+def test_a_scene_of_own_classes_needs_a_model_and_test_scene_of_them(tmp_path):
+    import pytest
+
+    from semial.campaign.config import check_classes
+    from sim3d.classes import ClassTable
+    from sim3d.scene import Scene, SceneError
+
+    tiny = make_scene(h=40, w=40, gsd=0.5)
+    table = ClassTable(("ground", "roof"), ((90, 90, 90), (200, 0, 0)))
+    own = Scene(tiny.rgb, tiny.dsm, tiny.labels, tiny.gsd, table, "own").save(tmp_path / "own")
+    config = with_overrides(campaign_preset("smoke"), {"scene": str(own)})
+    with pytest.raises(SceneError, match="has the classes ground, roof, but the pre-training"):
+        check_classes(config)
+    (tmp_path / "classes.toml").write_text(
+        '[[classes]]\nname = "ground"\nid = 0\ncolour = [90, 90, 90]\ntown = ["impervious"]\n'
+        '[[classes]]\nname = "roof"\nid = 1\ncolour = [200, 0, 0]\ntown = ["building"]\n'
+    )
+    recipe = tmp_path / "own-source.toml"
+    recipe.write_text('classes = "classes.toml"\n[town]\nsize_m = 100\ngsd = 1.0\nseed = 4\n')
+    check_classes(with_overrides(config, {"pretrain": {"scene": str(recipe)}}))  # nothing built
+    scored = with_overrides(
+        config, {"pretrain": {"scene": str(recipe)}, "evaluation": {"scene": "smoke"}}
+    )
+    with pytest.raises(SceneError, match="the test scene 'smoke' has the classes impervious"):
+        check_classes(scored)
