@@ -240,7 +240,7 @@ class _GdalWarnings(logging.Handler):
 def _georef(src, path: Path, kind: str) -> GeoGrid | None:
     """The GeoGrid of an open rasterio dataset, None where it has no geotransform."""
     t, crs = src.transform, src.crs
-    if t.is_identity and crs is None:
+    if t.is_identity:  # GDAL's stand-in for "no geotransform", with or without a CRS
         if src.gcps[0] or src.rpcs is not None:
             raise SceneImportError(
                 f"{kind} {path} is placed by ground control points or RPCs, not a grid; warp "

@@ -134,3 +134,10 @@ def test_same_crs_compares_definitions_not_spellings():
     assert same_crs("EPSG:2056", CRS.from_epsg(2056).to_wkt())
     assert not same_crs("EPSG:2056", "EPSG:32632")
     assert same_crs("", "EPSG:32632")  # a raster that names none matches any
+
+
+def test_a_crs_without_a_geotransform_is_no_georeference(tmp_path):
+    r = read_raster(
+        write_tif(tmp_path / "crs-only.tif", np.zeros((4, 6), np.float32), transform=False)
+    )
+    assert r.geo is None
