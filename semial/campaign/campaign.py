@@ -22,7 +22,7 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from semial.campaign.config import CampaignConfig
+from semial.campaign.config import CampaignConfig, check_classes
 from semial.campaign.knowledge import buffer_class_counts, overview_prior
 from semial.campaign.mission import FlightPlan, MissionLog, Perception, Sensor, fly_mission
 from semial.campaign.protocol import mission_planner
@@ -218,11 +218,17 @@ def scene_roles(config: CampaignConfig) -> list[str]:
     """What the campaign flies, is scored on and pre-trains on, one line each; a warning
     line where an imported scene (a folder) is scored on a procedural test town."""
     e = config.evaluation
-    test = (
-        f"a held-out strip of {config.scene!r} ({e.test_fraction:.0%} of its width, not flown)"
-        if e.scene is None
-        else repr(e.scene)
-    )
+    if e.scene is not None:
+        test = repr(e.scene)
+    elif e.test_rect is not None:
+        test = f"a held-out area of {config.scene!r} ({e.held_out_area(config.scene)}, not flown)"
+    else:
+        share = "width" if e.test_side in ("east", "west") else "height"
+        side = "" if e.test_side == "east" else f", its {e.test_side}ern side"
+        test = (
+            f"a held-out strip of {config.scene!r} ({e.test_fraction:.0%} of its {share}{side}, "
+            "not flown)"
+        )
     w = config.pretrain.weights
     start = (
         f"starting from the weights {w!r}" if w else f"pre-training on {config.pretrain.scene!r}"
@@ -268,6 +274,7 @@ def run_campaign(
     for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
         if spec is not None:
             check_scene(spec)
+    check_classes(stored)
     where = resolve_device(device)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
