@@ -115,6 +115,7 @@ def export_run_html(
     run = Path(run)
     config = RunFolder.stored_config(run)
     RunFolder(run, config).state()  # a damaged state.json is refused before any work
+    RunFolder.check_paths(run, config, ("scene",))
     area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
     m = config.mission
     intrinsics = Intrinsics.from_fov(m.image_size, m.image_size, m.fov_deg)

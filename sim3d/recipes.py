@@ -20,6 +20,7 @@ from sim3d.scene import Scene, SceneError
 
 __all__ = [
     "SCENES_DIR",
+    "absolute_spec",
     "available_recipes",
     "cache_dir",
     "check_scene",
@@ -118,6 +119,22 @@ def check_scene(spec: str | os.PathLike) -> None:
     if path.is_dir():
         raise SceneError(f"{path} is a folder but not a scene folder (no scene.toml)")
     town_config(load_recipe(spec))
+
+
+def absolute_spec(spec: str, base: str | os.PathLike | None = None) -> str:
+    """``spec`` as it resolves from any working folder: a scene folder or a recipe file
+    (relative to ``base``, default the working folder) as an absolute path, so that a run
+    that keeps it reads the same scene wherever it is read from; a recipe name (``smoke``,
+    ``places``: no folder or ``.toml`` file of that name in ``base``) and anything that is not
+    there (its error comes later, naming it as given) as it is. The same order as
+    :func:`resolve_scene`: a folder there wins over a recipe of that name."""
+    path = Path(spec)
+    full = Path(os.path.abspath(Path(base or Path.cwd()) / path))
+    try:
+        here = full.is_dir() or (path.suffix == ".toml" and full.is_file())
+    except OSError:  # a name the file system cannot look up: not a path here
+        here = False
+    return str(full) if here else spec
 
 
 def resolve_scene(spec: str | os.PathLike, use_cache: bool = True) -> Scene:

@@ -275,7 +275,7 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     files = sorted((run.root / "paths").glob("mission_*.npz"))
     if not files:
         return None
-    area = _flown_area(run.config)
+    area = _flown_area(run.root, run.config)
     sx, sy = area.size_m
     fig, ax = plt.subplots(figsize=(6, 6 * sy / sx))
     ax.imshow(area.rgb, extent=(0, sx, 0, sy))
@@ -299,10 +299,14 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
     return path
 
 
-def _flown_area(config: CampaignConfig) -> Scene:
-    """The area a campaign of ``config`` flies: its scene, or the scene without its held-out
-    test strip where the test set is no separate scene (as :class:`.world.World` has it)."""
+def _flown_area(root: Path, config: CampaignConfig) -> Scene:
+    """The area the campaign of the run folder ``root`` (config ``config``) flies: its
+    scene, or the scene without its held-out test strip where the test set is no separate
+    scene (as :class:`.world.World` has it). A scene that is not where the run folder says
+    is a one-line RunFolderError naming it."""
     from sim3d.recipes import resolve_scene
+
+    RunFolder.check_paths(root, config, ("scene",))
 
     scene = resolve_scene(config.scene)
     e = config.evaluation
@@ -326,7 +330,7 @@ def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
         ):  # no human waypoint images, or runs written without their paths
             continue
         if first.scene not in areas:
-            area = _flown_area(first)
+            area = _flown_area(members[0].root, first)
             whole = first.evaluation.scene is not None  # the raster is the whole town's
             areas[first.scene] = (area, district_raster(area) if whole else None)
         area, districts = areas[first.scene]

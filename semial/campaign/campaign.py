@@ -263,10 +263,12 @@ def run_campaign(
     The run folder gets ``log.txt``, ``status.json`` and (``tensorboard``) TensorBoard
     event files (:mod:`semial.campaign.tracking`); ``callbacks`` are called beside them."""
     console = console or Console(stderr=True, quiet=not progress)
-    stored = RunFolder.stored_config(out) if config is None else config
-    for spec in (stored.scene, stored.pretrain.scene, stored.evaluation.scene):
-        if spec is not None:
-            check_scene(spec)
+    if config is None:  # a resume: the scenes and files the run folder names are there
+        RunFolder.check_paths(out, RunFolder.stored_config(out))
+    else:
+        for spec in (config.scene, config.pretrain.scene, config.evaluation.scene):
+            if spec is not None:
+                check_scene(spec)
     where = resolve_device(device)
     with (
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,

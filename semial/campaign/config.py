@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import field, replace
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -45,7 +46,9 @@ __all__ = [
     "PRESETS",
     "PRESET_DESCRIPTIONS",
     "PretrainConfig",
+    "PATH_KEYS",
     "RetrainingConfig",
+    "absolute_paths",
     "campaign_preset",
     "merge_overrides",
     "resolve_threads",
@@ -308,6 +311,41 @@ class CampaignConfig:
         """The config of plain data (a ``config.toml``, current: an earlier semial's is
         brought up to date once by ``semial upgrade``, :mod:`semial.campaign.upgrade`)."""
         return from_plain(cls, data)
+
+
+PATH_KEYS = (
+    "scene",
+    "evaluation.scene",
+    "pretrain.scene",
+    "pretrain.weights",
+    "retraining.replay",
+)
+"""The config keys that may name a file or folder (the scene keys also a recipe name)."""
+
+
+def absolute_paths(config: CampaignConfig, base: str | os.PathLike | None = None) -> CampaignConfig:
+    """``config`` with every file and folder it names (:data:`PATH_KEYS`) as an absolute
+    path, relative ones taken against ``base`` (default: the working folder): what a run
+    folder keeps, so that it reads the same from any folder and after it is moved. Scene
+    keys follow :func:`sim3d.recipes.absolute_spec` (a recipe name stays a name); the start
+    weights (``~`` expanded, as they are read) and the replay buffer are always paths."""
+    from sim3d.recipes import absolute_spec
+
+    here = Path(base or Path.cwd())
+
+    def file(path: str | None, user: bool = False) -> str | None:
+        if path is None:
+            return None
+        return os.path.abspath(here / (Path(path).expanduser() if user else Path(path)))
+
+    e, p, r = config.evaluation, config.pretrain, config.retraining
+    return replace(
+        config,
+        scene=absolute_spec(config.scene, here),
+        evaluation=replace(e, scene=None if e.scene is None else absolute_spec(e.scene, here)),
+        pretrain=replace(p, scene=absolute_spec(p.scene, here), weights=file(p.weights, True)),
+        retraining=replace(r, replay=file(r.replay)),
+    )
 
 
 def resolve_threads(threads: int) -> int:

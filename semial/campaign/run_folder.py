@@ -3,7 +3,8 @@
 Layout::
 
     config.toml            the whole config (plain data; ``threads`` resolved to a number,
-                           ``precision`` to float32 or bfloat16)
+                           ``precision`` to float32 or bfloat16, every scene folder, recipe
+                           file, weights and replay file as an absolute path)
     state.json             completed missions' rows, the baseline, the sessions (the commit
                            point; it holds a SHA-256 of its content, checked on every read)
     metrics.csv            one row per completed mission (regenerated from state.json); only
@@ -19,6 +20,13 @@ Layout::
                            val_miou, lr (:data:`HISTORY_COLUMNS`)
     prior.npz              ``knowledge.prior = "overview"``: the planners' prior over unknown
                            space, made before mission 0 (:mod:`semial.campaign.knowledge`)
+
+The paths are made absolute when the run folder is created
+(:func:`semial.campaign.config.absolute_paths`; recipe names such as ``smoke`` stay names),
+so that a run resumes, reports and shows from any folder and after it is moved; where a
+named scene or file is gone, :meth:`RunFolder.check_paths` says which and what to do. A run
+folder of an earlier semial may hold relative paths: they are read against the working
+folder, as that semial did.
 
 A mission counts as done only once ``state.json`` lists it; that file is replaced
 atomically after all of the mission's files are written. On resume everything belonging to
@@ -47,10 +55,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semial.campaign.config import CampaignConfig, resolve_threads
+from semial.campaign.config import PATH_KEYS, CampaignConfig, absolute_paths, resolve_threads
 from semial.campaign.records import METRICS_COLUMNS
 from semial.campaign.upgrade import check_current, upgrade_config
-from semial.config_io import ConfigError, load_toml, write_toml_atomic
+from semial.config_io import ConfigError, flatten, load_toml, write_toml_atomic
 from semial.model.device import resolve_device, resolve_precision
 from semial.storage.arrays import read_arrays
 from sim3d.errors import UserError
@@ -87,6 +95,14 @@ class RunFolderError(UserError, ValueError):
 def _digest(state: dict) -> str:
     """SHA-256 (hex) of a state dict's canonical JSON (sorted keys)."""
     return hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
+
+
+def _exists(path: Path) -> bool:
+    """``path.exists()``, False where the file system cannot even look it up."""
+    try:
+        return path.exists()
+    except OSError:
+        return False
 
 
 def _csv(columns: tuple[str, ...], rows: list[dict]) -> str:
@@ -176,7 +192,7 @@ class RunFolder:
             raise ConfigError("a new run needs a config")
         exists = cls._check_new(root, force)
         config = replace(
-            config,
+            absolute_paths(config),
             threads=resolve_threads(config.threads),
             precision=resolve_precision(config.precision, device or resolve_device("auto")),
         )
@@ -221,7 +237,10 @@ class RunFolder:
     def same_run(config: CampaignConfig, stored: CampaignConfig) -> bool:
         """Whether resuming a run stored with ``stored`` under ``config`` continues it: the
         same config, where ``threads`` 0 and ``precision`` ``auto`` match the values the run
-        resolved them to when it started."""
+        resolved them to when it started, and a relative path matches the absolute one the
+        run keeps where both name one file (relative ones of an older run are taken against
+        the working folder, as that run reads them)."""
+        config, stored = absolute_paths(config), absolute_paths(stored)
         if config.threads == 0:
             config = replace(config, threads=stored.threads)
         if config.precision == "auto":
@@ -266,6 +285,44 @@ class RunFolder:
         if changes:
             write_toml_atomic(path, data)
         return changes
+
+    @staticmethod
+    def check_paths(
+        root: str | os.PathLike, config: CampaignConfig, keys: tuple[str, ...] = PATH_KEYS
+    ) -> None:
+        """Refuse, in one line, a stored ``config`` of the run folder ``root`` whose
+        :data:`~semial.campaign.config.PATH_KEYS` ``keys`` name a scene or file that is not
+        there, saying which and how to mend it (before any expensive work)."""
+        from sim3d.recipes import check_scene
+        from sim3d.scene import SceneError
+
+        where = Path(root) / MARKER
+        flat = flatten(config.to_dict())
+        for key in keys:
+            spec = flat.get(key)
+            if spec is None:
+                continue
+            path = Path(spec)
+            if key.endswith("scene"):
+                try:
+                    check_scene(spec)
+                    continue
+                except SceneError:
+                    named = path.is_absolute() or path.parent != Path(".") or path.suffix
+                    if not named or _exists(path):
+                        raise  # a recipe name (its message lists them), or a damaged scene
+            elif _exists(path.expanduser()):
+                continue
+            if path.is_absolute():
+                raise RunFolderError(
+                    f"{where}: {key} {spec} is not there; put it back at that path, or set "
+                    f"{key} in {where} to where it is now"
+                )
+            raise RunFolderError(
+                f"{where}: {key} {spec!r} is relative to the folder this run was started in "
+                f"and is not in {Path.cwd()}; run from that folder, or set {key} in {where} "
+                "to its absolute path"
+            )
 
     # --- state ----------------------------------------------------------------------------
     def state(self) -> dict:

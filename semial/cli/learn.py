@@ -152,6 +152,8 @@ def campaign(
         from semial.campaign.run_folder import RunFolder
         from semial.viz import LiveMission
 
+        if cfg is None:
+            RunFolder.check_paths(out, RunFolder.stored_config(out), ("scene",))
         live = LiveMission(cfg or RunFolder.stored_config(out))
         typer.echo(f"meshcat viewer: {live.url}")
         on_waypoint = live.on_waypoint

@@ -13,7 +13,8 @@ each deployment the memory is offered the deployment's last training set, and it
 
 ::
 
-    OUT/sequence.toml          the sequence's config (what decides its results)
+    OUT/sequence.toml          the sequence's config (what decides its results; scene
+                               folders and files as absolute paths)
     OUT/deployment_00/ ...     one run folder per deployment (resumable as any run)
     OUT/memory_NN.npz          the replay buffer after deployment NN (not for ``none``)
     OUT/transfer.json          the accuracy matrix, row by row as the models are scored,
@@ -255,7 +256,7 @@ def _open(config: SequenceConfig | None, root: Path, resume: bool, force: bool) 
         if not marker.is_file():
             raise ConfigError(f"{root} holds no sequence ({MARKER}); start it without --resume")
         stored = stored_sequence(root)
-        if config is not None and config.to_dict() != stored.to_dict():
+        if config is not None and _absolute(config).to_dict() != _absolute(stored).to_dict():
             raise ConfigError(
                 f"the options differ from the sequence's {MARKER} in {root}; resume without "
                 "changing them (or start a new sequence folder)"
@@ -274,8 +275,29 @@ def _open(config: SequenceConfig | None, root: Path, resume: bool, force: bool) 
             os.replace(root, aside)
         shutil.rmtree(aside)
     root.mkdir(parents=True, exist_ok=True)
+    config = _absolute(config)
     write_toml_atomic(marker, config.to_dict())
     return config
+
+
+def _absolute(config: SequenceConfig) -> SequenceConfig:
+    """``config`` with its scene folders, recipe files and files as absolute paths (relative
+    ones against the working folder; recipe names stay names), as a sequence folder keeps
+    them: it then resumes and reports from any folder."""
+    from dataclasses import replace
+
+    from semial.campaign.config import absolute_paths
+    from sim3d.recipes import absolute_spec
+
+    deployments = tuple(
+        replace(
+            d,
+            scene=absolute_spec(d.scene),
+            test_scene=None if d.test_scene is None else absolute_spec(d.test_scene),
+        )
+        for d in config.deployments
+    )
+    return replace(config, deployments=deployments, campaign=absolute_paths(config.campaign))
 
 
 def run_sequence(

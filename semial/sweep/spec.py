@@ -41,6 +41,7 @@ from typing import Any
 
 from semial.campaign.config import (
     CampaignConfig,
+    absolute_paths,
     campaign_preset,
     merge_overrides,
     with_overrides,
@@ -171,7 +172,9 @@ def parse_spec(data: dict, where: str = "sweep spec") -> SweepSpec:
             parts = ([_label("variant", vname)] if vname else []) + [_label(k, v) for k, v in combo]
             name = "-".join(parts) or "trial"
             try:
-                config = _absolute_paths(with_overrides(base, overrides))
+                # Absolute paths: trials may run in other working folders (Ray workers) or
+                # on other machines (with shared storage).
+                config = absolute_paths(with_overrides(base, overrides))
             except ConfigError as err:
                 raise ConfigError(f"{where}, trial {name}: {err}") from None
             _check_scenes(f"{where}, trial {name}", config)
@@ -207,23 +210,6 @@ def _check_scenes(where: str, config: CampaignConfig) -> None:
                 check_scene(spec)
             except UserError as err:
                 raise ConfigError(f"{where}: {key}: {err}") from None
-
-
-def _absolute_paths(config: CampaignConfig) -> CampaignConfig:
-    """Scene folders, recipe files and given weights as absolute paths: trials may run in
-    other working folders (Ray workers) or on other machines (with shared storage)."""
-    from dataclasses import replace
-
-    def absolute(spec: str) -> str:
-        return str(Path(spec).absolute()) if Path(spec).exists() else spec
-
-    weights = config.pretrain.weights
-    pretrain = replace(
-        config.pretrain,
-        scene=absolute(config.pretrain.scene),
-        weights=None if weights is None else absolute(weights),
-    )
-    return replace(config, scene=absolute(config.scene), pretrain=pretrain)
 
 
 def load_spec(path: str | Path) -> SweepSpec:

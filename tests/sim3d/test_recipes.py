@@ -172,3 +172,28 @@ def test_a_scene_name_the_file_system_cannot_look_up_is_a_scene_error():
         for look_up in (check_scene, resolve_scene):
             with pytest.raises(SceneError, match=r"cannot look up the scene 'a{60}\.\.\.'|'b{60}"):
                 look_up(spec)
+
+
+def test_absolute_spec_makes_folders_and_recipe_files_absolute_and_keeps_names(
+    tmp_path, monkeypatch
+):
+    from sim3d.recipes import absolute_spec
+
+    make_scene().save(tmp_path / "scenes_out" / "synth")
+    tiny_recipe(tmp_path, "mytown")
+    (tmp_path / "plain").write_text("a file without .toml is no recipe file")
+    monkeypatch.chdir(tmp_path)
+    assert absolute_spec("scenes_out/synth") == str(tmp_path / "scenes_out" / "synth")
+    assert absolute_spec("scenes_out/../scenes_out/synth") == str(tmp_path / "scenes_out/synth")
+    assert absolute_spec("mytown.toml") == str(tmp_path / "mytown.toml")
+    assert absolute_spec("smoke") == "smoke"  # a recipe name stays a name
+    assert absolute_spec("plain") == "plain"  # resolve_scene reads it as a recipe name too
+    assert absolute_spec("scenes_out/nothing") == "scenes_out/nothing"  # its error comes later
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    assert absolute_spec("../mytown.toml", base=elsewhere) == str(tmp_path / "mytown.toml")
+    assert absolute_spec(str(tmp_path / "scenes_out" / "synth")) == str(
+        tmp_path / "scenes_out" / "synth"
+    )
+    (tmp_path / "smoke").mkdir()  # a folder here wins over the recipe, as in resolve_scene
+    assert absolute_spec("smoke") == str(tmp_path / "smoke")

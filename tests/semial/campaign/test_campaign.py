@@ -698,3 +698,40 @@ def test_a_damaged_metrics_csv_is_written_again_from_the_state(first_of_two, tmp
     _damage(out / "metrics.csv", "cut")
     run_campaign(None, out, resume=True, progress=False)
     assert (out / "metrics.csv").read_bytes() == (ref / "metrics.csv").read_bytes()
+
+
+class _StopAfterMission0(CampaignCallback):
+    def on_mission_end(self, row, result, examples):
+        raise KeyboardInterrupt  # as Ctrl-C just after mission 0 is committed
+
+
+def test_a_run_folder_travels_resume_and_report_from_another_folder(tmp_path, monkeypatch):
+    """Started in one folder on a scene folder given relative to it, stopped after mission
+    0; moved, then resumed and reported from another folder: it finishes its missions on
+    the scene it started with."""
+    from semial.analysis.report import load_run
+    from sim3d.recipes import resolve_scene
+    from tests.semial.cli.runner import semial_cli
+
+    start, elsewhere = tmp_path / "start", tmp_path / "elsewhere"
+    resolve_scene("smoke").save(start / "scenes_out" / "synth")
+    elsewhere.mkdir()
+    monkeypatch.chdir(start)
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(
+            smoke(threads=1, scene="scenes_out/synth"),
+            "runs/a",
+            progress=False,
+            callbacks=[_StopAfterMission0()],
+        )
+    monkeypatch.chdir(elsewhere)
+    moved = tmp_path / "moved"
+    shutil.move(start / "runs" / "a", moved)
+    result = semial_cli("campaign", "--resume", "--out", moved, "--quiet", "--no-tensorboard")
+    assert result.exit_code == 0, result.output
+    rows = load_run(moved).rows
+    assert [r["mission"] for r in rows] == [0, 1]
+    assert load_run(moved).config.scene == str(start / "scenes_out" / "synth")
+    result = semial_cli("report", moved, "--out", "report")
+    assert result.exit_code == 0, result.output
+    assert "| frontier / semi | 1 | 1 |" in (elsewhere / "report" / "report.md").read_text()

@@ -345,3 +345,86 @@ def test_precision_auto_is_resolved_once_and_kept_on_resume(tmp_path, monkeypatc
         RunFolder.open(tmp_path / "run", fp32, resume=True, force=False)
     with RunFolder.open(tmp_path / "new", auto, resume=False, force=False) as new:
         assert new.config.precision == "float32"
+
+
+@pytest.fixture
+def scene_folder(tmp_path):
+    """A scene folder at tmp_path/start/scenes_out/synth; returns the folder runs start in."""
+    from tests.fixtures import make_scene
+
+    start = tmp_path / "start"
+    make_scene(h=300, w=300).save(start / "scenes_out" / "synth")
+    return start
+
+
+def test_a_run_folder_keeps_its_paths_absolute_and_names_as_names(scene_folder, monkeypatch):
+    monkeypatch.chdir(scene_folder)
+    given = config(scene="scenes_out/synth", threads=1, pretrain={"weights": "~/m.pt"})
+    given = with_overrides(given, {"retraining": {"replay": "buffers/b.npz"}})
+    with RunFolder.open("runs/a", given, resume=False, force=False) as run:
+        assert run.config.scene == str(scene_folder / "scenes_out" / "synth")
+        assert run.config.pretrain.scene == "smoke-source"  # a recipe name stays
+        assert run.config.pretrain.weights == os.path.expanduser("~/m.pt")
+        assert run.config.retraining.replay == str(scene_folder / "buffers" / "b.npz")
+    stored = load_toml(scene_folder / "runs" / "a" / "config.toml")
+    assert stored["scene"] == str(scene_folder / "scenes_out" / "synth")
+    # The options as given (relative) still resume it from where it started ...
+    assert RunFolder.same_run(given, RunFolder.stored_config("runs/a"))
+    # ... and from anywhere the folder reads as the same run, its scene there.
+    monkeypatch.chdir(scene_folder.parent)
+    moved = scene_folder.parent / "moved"
+    os.replace(scene_folder / "runs" / "a", moved)
+    assert RunFolder.stored_config(moved) == run.config
+    RunFolder.check_paths(moved, run.config, ("scene", "evaluation.scene", "pretrain.scene"))
+
+
+def test_a_scene_that_is_gone_is_one_line_naming_it_and_the_mend(scene_folder, monkeypatch):
+    import shutil
+
+    monkeypatch.chdir(scene_folder)
+    with RunFolder.open("run", config(scene="scenes_out/synth"), False, False) as run:
+        pass
+    shutil.move(scene_folder / "scenes_out", scene_folder / "scenes_new")
+    synth, where = scene_folder / "scenes_out" / "synth", os.path.join("run", "config.toml")
+    with pytest.raises(RunFolderError) as err:
+        RunFolder.check_paths("run", run.config)
+    assert str(err.value) == (
+        f"{where}: scene {synth} is not there; put it back at that path, or set scene in "
+        f"{where} to where it is now"
+    )
+    with pytest.raises(RunFolderError, match=r"pretrain.weights /nowhere/m.pt is not there"):
+        gone = with_overrides(run.config, {"pretrain": {"weights": "/nowhere/m.pt"}})
+        RunFolder.check_paths("run", gone, ("pretrain.weights",))
+
+
+def test_an_old_run_with_relative_paths_reads_them_from_the_working_folder(
+    scene_folder, monkeypatch
+):
+    from semial.config_io import write_toml_atomic
+
+    monkeypatch.chdir(scene_folder)
+    with RunFolder.open("run", config(scene="scenes_out/synth"), False, False) as run:
+        pass
+    old = load_toml(scene_folder / "run" / "config.toml")
+    old["scene"] = "scenes_out/synth"  # as an earlier semial kept it
+    write_toml_atomic(scene_folder / "run" / "config.toml", old)
+    stored = RunFolder.stored_config("run")
+    assert stored.scene == "scenes_out/synth"  # the stored file is never rewritten on read
+    RunFolder.check_paths("run", stored)  # from the folder it started in, as before
+    assert RunFolder.same_run(run.config, stored)  # the absolute path names the same folder
+    monkeypatch.chdir(scene_folder.parent)
+    with pytest.raises(RunFolderError, match=r"scene 'scenes_out/synth' is relative to the "):
+        RunFolder.check_paths(scene_folder / "run", stored)
+
+
+def test_every_committed_run_folder_still_reads():
+    # docs/results holds run folders of earlier semials (recipe names, absolute paths of
+    # machines they ran on): each reads as a config and a state, as the reports need.
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[3] / "docs" / "results"
+    folders = sorted(p.parent for p in results.rglob("config.toml"))
+    assert folders
+    for folder in folders:
+        config = RunFolder.stored_config(folder)
+        assert RunFolder(folder, config).state()["missions"]

@@ -61,6 +61,19 @@ def test_bad_sequences_are_refused_before_anything_is_written(tmp_path):
         run_sequence(None, tmp_path / "seq", resume=True, progress=False)
 
 
+def test_a_sequence_folder_keeps_its_scene_folders_absolute(tmp_path, monkeypatch):
+    from semial.continual.sequence import _open, stored_sequence
+    from tests.fixtures import make_scene
+
+    make_scene(h=300, w=300).save(tmp_path / "scenes_out" / "synth")
+    monkeypatch.chdir(tmp_path)
+    given = replace(two_worlds(), deployments=(Deployment("scenes_out/synth", "smoke"),))
+    _open(given, tmp_path / "seq", resume=False, force=False)
+    stored = stored_sequence(tmp_path / "seq")
+    assert stored.deployments == (Deployment(str(tmp_path / "scenes_out" / "synth"), "smoke"),)
+    assert _open(given, tmp_path / "seq", resume=True, force=False) == stored  # as given: same
+
+
 def test_a_sequence_another_process_runs_is_not_replaced(tmp_path):
     from sim3d.files import FolderInUseError, FolderLock
 
