@@ -165,6 +165,39 @@ def test_viz_refuses_bad_input(run, tmp_path):
     assert not (tmp_path / "a.html").exists()
 
 
+def test_report_and_viz_read_a_run_folder_from_anywhere_and_after_a_move(tmp_path, monkeypatch):
+    """A run started in one folder on a scene folder given there as a relative path: report
+    and viz from another folder, and after the run folder moved; once the scene is gone,
+    one line naming it and the mend."""
+    start, elsewhere = tmp_path / "start", tmp_path / "elsewhere"
+    make_scene(h=200, w=200).save(start / "scenes_out" / "synth")
+    elsewhere.mkdir()
+    monkeypatch.chdir(start)
+    config = with_overrides(campaign_preset("smoke"), {"scene": "scenes_out/synth"})
+    with RunFolder.open("runs/a", config, False, False) as run:
+        path = np.array([[10.0, 10.0, 25.0], [40.0, 10.0, 25.0], [40.0, 40.0, 25.0]])
+        run.save_arrays("paths", 0, path=path, waypoints=path[[0, 2]])
+        row = dict(mission=0, planner="frontier", strategy="semi", seed=0, human_images=5)
+        row.update(human_pixels=1500, pseudo_pixels=300, train_images=4, train_steps=40)
+        row.update(miou=0.25, accuracy=0.5, ece=0.125, flight_time_s=88.0)
+        run.commit_mission(row)
+    monkeypatch.chdir(elsewhere)
+    for folder in (start / "runs" / "a", tmp_path / "moved"):
+        if not folder.exists():
+            shutil.move(start / "runs" / "a", folder)
+        result = semial_cli("report", folder, "--out", f"report-{folder.name}")
+        assert result.exit_code == 0, result.output
+        assert (elsewhere / f"report-{folder.name}" / f"paths_{folder.name}.png").is_file()
+        result = semial_cli("viz", folder, "--html", f"viz-{folder.name}.html")
+        assert result.exit_code == 0, result.output
+    shutil.rmtree(start / "scenes_out")
+    synth, where = start / "scenes_out" / "synth", tmp_path / "moved" / "config.toml"
+    for args in (("report", where.parent, "--out", "r"), ("viz", where.parent, "--html", "a.html")):
+        line = assert_user_error(semial_cli(*args), f"scene {synth} is not there")
+        assert line.endswith(f"back at that path, or set scene in {where} to where it is now")
+    assert not (elsewhere / "r").exists() and not (elsewhere / "a.html").exists()
+
+
 @pytest.mark.parametrize("damaged", ["paths/mission_00.npz", "state.json"])
 def test_report_and_viz_name_a_truncated_file_and_write_nothing(run, tmp_path, damaged):
     """A machine crash can leave any file short: both commands name it in one line."""
