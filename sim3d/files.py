@@ -88,6 +88,16 @@ def disk_full_error(folder: Path, what: str, written: int = 0) -> DiskFullError:
 
 
 def _umask() -> int:
+    """The process's umask, read without changing it where the system tells it (Linux's
+    ``/proc/self/status``), so that no other thread ever creates a file under a umask of 0;
+    elsewhere by setting and restoring it."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask

@@ -44,6 +44,22 @@ def test_write_atomic_takes_bytes_text_or_a_writer(tmp_path, umask_022):
     assert _names(tmp_path) == ["a.bin", "c.bin", "sub"]
 
 
+def test_the_umask_is_read_without_changing_it(monkeypatch):
+    # A heartbeat thread writes status.json while the run writes its files: the umask must
+    # never be 0 for a moment, so it is read, not set and restored (on Linux).
+    from sim3d import files
+
+    before = os.umask(0o027)
+    try:
+        calls = []
+        monkeypatch.setattr(files.os, "umask", lambda mask: calls.append(mask) or 0o027)
+        assert files._umask() == 0o027
+        assert calls == [] or not os.path.exists("/proc/self/status")
+    finally:
+        monkeypatch.undo()
+        os.umask(before)
+
+
 def test_write_atomic_replaces_whole_or_keeps_the_old_file(tmp_path):
     path = write_atomic(tmp_path / "state.json", "old")
     write_atomic(path, "new")
