@@ -28,6 +28,7 @@ from semial.config_io import STRICT, to_plain
 from semial.metrics import score
 from semial.model import CheckpointError, ERFNet, load_checkpoint, save_checkpoint
 from semial.model.device import autocast_of, resolve_device
+from semial.terminal import make_console
 from semial.training import MODEL_PRESETS, LabelledSet, ModelPreset, Sample, train
 from sim3d.camera import Intrinsics, camera_pose
 from sim3d.files import check_output_file, locked
@@ -275,7 +276,7 @@ def pretrained_checkpoint(
     or upgraded code never reuses an old model, and a renamed or moved one does. Concurrent
     processes asking for one key wait for one build. With ``out`` the checkpoint is written
     there instead (an existing file only with ``force``)."""
-    console = Console(stderr=True, quiet=not progress)
+    console = make_console(quiet=not progress)
     preset = MODEL_PRESETS[model_preset].with_autocast(autocast_of(precision))
     crop = min(config.crop_size, image_size)
     with console.status(f"source scene {config.scene!r}..."):

@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS = (
     "sim3d",
+    "semial.terminal",
     "semial.registry",
     "semial.config_io",
     "semial.provenance",

@@ -67,6 +67,7 @@ from semial.provenance import provenance
 from semial.storage.arrays import read_arrays
 from semial.storage.buffers import load_buffer
 from semial.storage.frames import FrameStore
+from semial.terminal import make_console, shows_live, sigterm_as_interrupt
 from semial.training import MODEL_PRESETS, LabelledSet, Sample, TrainConfig, train
 from semial.training.dataset import SOURCE_PSEUDO
 from semial.training.trainer import TrainResult
@@ -210,6 +211,7 @@ def _bar(console: Console) -> Progress:
         TimeElapsedColumn(),
         console=console,
         transient=True,
+        disable=not shows_live(console),  # in a log file, a bar is only blank lines
     )
 
 
@@ -258,11 +260,13 @@ def run_campaign(
     and every session's device is recorded in state.json) are checked here,
     and the run folder refuses a folder it must not change, or one that another process is
     running (``wait``: wait for that process instead). Torch runs on the config's thread
-    count (restored afterwards).
+    count (restored afterwards). SIGTERM stops the run as Ctrl-C does
+    (:func:`semial.terminal.sigterm_as_interrupt`, where the caller has no handler of its
+    own): it raises :class:`semial.terminal.Terminated` and the loggers record the stop.
 
     The run folder gets ``log.txt``, ``status.json`` and (``tensorboard``) TensorBoard
     event files (:mod:`semial.campaign.tracking`); ``callbacks`` are called beside them."""
-    console = console or Console(stderr=True, quiet=not progress)
+    console = console or make_console(quiet=not progress)
     if config is None:  # a resume: the scenes and files the run folder names are there
         RunFolder.check_paths(out, RunFolder.stored_config(out))
     else:
@@ -271,6 +275,7 @@ def run_campaign(
                 check_scene(spec)
     where = resolve_device(device)
     with (
+        sigterm_as_interrupt(),  # a kill -TERM ends as Ctrl-C: status.json says "stopped"
         RunFolder.open(out, config, resume=resume, force=force, wait=wait, device=where) as run,
         torch_threads(run.config.threads),  # results depend on the thread count
     ):

@@ -4,8 +4,11 @@ every run folder gets.
 - ``log.txt``: one timestamped line per step (sessions, phases, re-training epochs, the
   mission's scores), appended across resumes; what the terminal showed, kept.
 - ``status.json``: the phase the run is in, since when, and an estimate of the time left
-  (from the missions done so far); ``semial sweep --dry-run`` and a sweep's live table read
-  it. A killed run leaves its last phase there, with the time it was written.
+  (from the missions done so far), the process id and host that write it and a
+  ``heartbeat`` time rewritten every :data:`HEARTBEAT_S` seconds while the run goes on;
+  ``semial status``, ``semial sweep --dry-run`` and a sweep's live table read it through
+  :func:`read_status`, which says ``stopped`` for a run whose process is gone (or whose
+  heartbeat is older than :data:`STALE_AFTER_S`) however it was killed.
 - ``tensorboard/``: TensorBoard event files (``tensorboard --logdir runs/study`` compares
   every trial of a sweep): per mission the scores, per-class IoU, the human labelling
   effort, the re-training's loss and validation curves and example test images (RGB, truth,
@@ -24,6 +27,9 @@ from __future__ import annotations
 import errno
 import json
 import math
+import os
+import socket
+import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime
@@ -42,7 +48,9 @@ if TYPE_CHECKING:
     from semial.training.trainer import EpochRecord, TrainResult
 
 __all__ = [
+    "HEARTBEAT_S",
     "PHASES",
+    "STALE_AFTER_S",
     "CampaignCallback",
     "Callbacks",
     "Examples",
@@ -50,12 +58,23 @@ __all__ = [
     "StatusFile",
     "TensorBoardLog",
     "read_status",
+    "status_line",
     "time_left_s",
 ]
 
 PHASES = ("starting", "flying", "labelling", "training", "re-fusing", "evaluating")
 """The phases of a run, in the order a mission goes through them (``starting``: the world,
 the pre-trained model and the baseline before mission 0, or what a resume reads back)."""
+
+HEARTBEAT_S = 30.0
+"""Seconds between two heartbeats of a running run's ``status.json``."""
+
+STALE_AFTER_S = 300.0
+"""A ``status.json`` whose heartbeat is older than this many seconds belongs to a run that
+stopped (ten missed heartbeats: a busy machine delays one, never ten)."""
+
+ENDED = ("finished", "stopped")
+"""The phases a run's status ends in."""
 
 STATUS_FILE = "status.json"
 LOG_FILE = "log.txt"
@@ -134,8 +153,16 @@ class Callbacks(CampaignCallback):
             cb.on_mission_end(row, result, examples)
 
     def on_end(self, error) -> None:
+        # Every callback ends (a status file's heartbeat stops) even where one fails; the
+        # first failure is raised after.
+        failed: Exception | None = None
         for cb in self.callbacks:
-            cb.on_end(error)
+            try:
+                cb.on_end(error)
+            except Exception as err:
+                failed = failed or err
+        if failed is not None:
+            raise failed
 
 
 def _now() -> str:
@@ -203,23 +230,47 @@ def time_left_s(mission_seconds: list[float], total: int, into_s: float = 0.0) -
 
 class StatusFile(CampaignCallback):
     """Keeps ``root/status.json`` up to date: phase, mission, the missions done and to do,
-    and ``eta_s``, the seconds left by the mean wall time of the missions done in this
-    run (None before the first one ends)."""
+    ``eta_s``, the seconds left by the mean wall time of the missions done in this run (None
+    before the first one ends), and who writes it: ``pid``, ``host`` and ``heartbeat`` (ISO
+    time), which a thread rewrites every ``heartbeat_s`` seconds until the session ends."""
 
-    def __init__(self, root: Path, total: int, done_rows: list[dict]) -> None:
+    def __init__(
+        self, root: Path, total: int, done_rows: list[dict], heartbeat_s: float = HEARTBEAT_S
+    ) -> None:
         self.path = Path(root) / STATUS_FILE
         self.total = total
         self.mission_seconds = [float(r.get("wall_time_s", 0.0)) for r in done_rows]
         self.status: dict = {}
         self.mission_started = time.time()
+        self.heartbeat_s = heartbeat_s
+        self._lock = threading.Lock()  # the heartbeat thread writes the file too
+        self._stop = threading.Event()
+        self._beats: threading.Thread | None = None
 
     def _write(self, **changes) -> None:
-        into = time.time() - self.mission_started
-        eta = time_left_s(self.mission_seconds, self.total, into)
-        self.status.update(changes, updated=_now(), eta_s=eta)
-        if self.status["eta_s"] is not None:
-            self.status["eta_s"] = round(self.status["eta_s"])
-        write_atomic(self.path, json.dumps(self.status, indent=1))
+        with self._lock:
+            into = time.time() - self.mission_started
+            eta = time_left_s(self.mission_seconds, self.total, into)
+            now = _now()
+            self.status.update(changes, updated=now, heartbeat=now, eta_s=eta)
+            if self.status["eta_s"] is not None:
+                self.status["eta_s"] = round(self.status["eta_s"])
+            write_atomic(self.path, json.dumps(self.status, indent=1))
+
+    def _beat(self) -> None:
+        """Rewrite the file with a new heartbeat (nothing else changes)."""
+        with self._lock:
+            if self._stop.is_set():
+                return
+            self.status["heartbeat"] = _now()
+            write_atomic(self.path, json.dumps(self.status, indent=1))
+
+    def _beat_until_stopped(self) -> None:
+        while not self._stop.wait(self.heartbeat_s):
+            try:
+                self._beat()
+            except OSError:  # a full disk: the run's own next write reports it
+                pass
 
     def on_start(self, config, classes, first_mission) -> None:
         self.mission_started = time.time()
@@ -230,7 +281,14 @@ class StatusFile(CampaignCallback):
             missions_total=self.total,
             since=_now(),
             detail="",
+            pid=os.getpid(),
+            host=socket.gethostname(),
         )
+        if self._beats is None:
+            self._beats = threading.Thread(
+                target=self._beat_until_stopped, name="status-heartbeat", daemon=True
+            )
+            self._beats.start()
 
     def on_phase(self, mission, phase) -> None:
         if phase == "flying":
@@ -246,6 +304,10 @@ class StatusFile(CampaignCallback):
         self._write(missions_done=row["mission"] + 1, miou=row["miou"], detail="")
 
     def on_end(self, error) -> None:
+        if self._beats is not None:
+            self._stop.set()
+            self._beats.join()
+            self._beats = None
         if not self.status:  # never started
             return
         if error is None and self.status.get("missions_done", 0) >= self.total:
@@ -261,12 +323,65 @@ def _full_or(err: OSError, path: Path) -> OSError:
     return err
 
 
-def read_status(root: Path) -> dict | None:
-    """The last ``status.json`` of the run folder ``root`` (None: none, or being replaced)."""
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` of this machine is running (or exists under another user)."""
     try:
-        return json.loads((Path(root) / STATUS_FILE).read_text())
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def read_status(
+    root: Path, *, now: float | None = None, stale_after_s: float = STALE_AFTER_S
+) -> dict | None:
+    """The last ``status.json`` of the run folder ``root`` (None: none, or being replaced),
+    with its ``phase`` ``stopped`` where the run that wrote it has stopped without saying so
+    (killed outright, its machine lost): its process is no longer running on this machine,
+    or its ``heartbeat`` is more than ``stale_after_s`` seconds before ``now`` (default: the
+    time now). ``detail`` then says which, and ``last_phase`` keeps the phase it was in. A
+    status.json of a semial before the heartbeat is returned as it is."""
+    try:
+        status = json.loads((Path(root) / STATUS_FILE).read_text())
     except (OSError, ValueError):
         return None
+    if not isinstance(status, dict) or status.get("phase") in ENDED:
+        return status
+    why = None
+    pid, host, beat = status.get("pid"), status.get("host"), status.get("heartbeat")
+    if isinstance(pid, int) and host == socket.gethostname() and not _alive(pid):
+        why = f"its process {pid} is no longer running"
+    elif isinstance(beat, str):
+        try:
+            age = (time.time() if now is None else now) - datetime.fromisoformat(beat).timestamp()
+        except ValueError:
+            age = None
+        if age is not None and age > stale_after_s:
+            why = f"no heartbeat since {beat}"
+    if why is not None:
+        last = status.get("phase")
+        status.update(phase="stopped", last_phase=last, detail=f"{why} (last: {last})")
+    return status
+
+
+def status_line(status: dict | None) -> str:
+    """One line of a run's status (:func:`read_status`): phase and mission, missions done
+    of all, the detail, and the minutes left where known; a stopped run with the command
+    that resumes it."""
+    if status is None:
+        return "no status.json yet (not started, or of a semial before it)"
+    phase = status.get("phase", "?")
+    done, total = status.get("missions_done", 0), status.get("missions_total", "?")
+    parts = [phase if phase in ENDED else f"{phase} (mission {status.get('mission', '?')})"]
+    parts.append(f"{done}/{total} missions")
+    if status.get("detail"):
+        parts.append(str(status["detail"]))
+    if phase not in ENDED and status.get("eta_s") is not None:
+        parts.append(f"{status['eta_s'] / 60:.0f} min left")
+    parts.append(f"since {status.get('since', '?')}")
+    return ", ".join(parts)
 
 
 def _hparam(value):

@@ -21,6 +21,7 @@ from semial.cli import learn as learn_cmds
 from semial.cli import scene as scene_cmds
 from semial.cli import sequence as sequence_cmds
 from semial.cli import sweep as sweep_cmds
+from semial.terminal import Terminated
 from sim3d.errors import UserError
 
 __all__ = ["app", "main"]
@@ -50,6 +51,7 @@ app.command("report")(learn_cmds.report)
 app.command("list")(learn_cmds.list_)
 app.command("viz")(learn_cmds.viz)
 app.command("upgrade")(learn_cmds.upgrade)
+app.command("status")(learn_cmds.status)
 app.command("sweep")(sweep_cmds.sweep)
 app.command("sequence")(sequence_cmds.sequence)
 
@@ -69,12 +71,6 @@ def _options(
     ] = False,
 ) -> None:
     _DEBUG["on"] = debug
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (``kill``, a batch scheduler's stop): unwinds as Ctrl-C does, so a campaign's
-    loggers see the run stop (``status.json`` says ``stopped`` instead of its last phase
-    forever) and every file written so far stays whole."""
 
 
 _TERMINATED = {"on": False}

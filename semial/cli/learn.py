@@ -264,6 +264,30 @@ def viz(
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
+def status(
+    folders: Annotated[list[Path], typer.Argument(help="Run folders, or sweep folders.")],
+) -> None:
+    """Where each run stands, one line each, from its status.json: the phase and mission,
+    missions done, the epoch, the minutes left; "stopped" for a run whose process is gone or
+    whose heartbeat (rewritten every 30 s while it runs) is over 5 minutes old, however it
+    was stopped, with the command that resumes it. A sweep folder: each of its trials.
+
+    Example: semial status runs/a runs/study
+    """
+    from semial.campaign.tracking import read_status, status_line
+
+    for folder in folders:
+        trials = sorted(p.parent for p in folder.glob("*/config.toml"))
+        if not (folder / "config.toml").is_file() and not trials:
+            raise typer.BadParameter(f"{folder} is no run folder (no config.toml) or sweep folder")
+        for run in [folder] if (folder / "config.toml").is_file() else trials:
+            state = read_status(run)
+            line = f"{run}: {status_line(state)}"
+            if state is not None and state.get("phase") == "stopped":
+                line += f"; resume: semial campaign --resume --out {run}"
+            typer.echo(line)
+
+
 def upgrade(
     folders: Annotated[
         list[Path], typer.Argument(help="Run folders, sequence folders or sweep folders.")

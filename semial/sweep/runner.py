@@ -46,6 +46,7 @@ from semial.campaign.config import CampaignConfig
 from semial.campaign.tracking import read_status
 from semial.config_io import flatten, to_plain, write_toml_atomic
 from semial.sweep.spec import SweepSpec
+from semial.terminal import make_console
 from sim3d.files import (
     FolderLock,
     OutputError,
@@ -540,7 +541,7 @@ def run_sweep(
 ) -> SweepResult:
     """Run (or continue) every trial of ``spec`` as a run folder ``out/<trial>``; then
     write ``out/report``. Finished trials are skipped; returns every trial's status."""
-    console = console or Console(stderr=True)
+    console = console or make_console()
     out = Path(out).absolute()
     # One driver per sweep folder: a second one (another terminal) is refused before it
     # changes anything, also with --force; a killed driver's lock died with it.

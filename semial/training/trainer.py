@@ -50,6 +50,7 @@ from semial.model.device import (
     reproducible,
 )
 from semial.model.erfnet import ERFNet, network_inputs, seeded
+from semial.terminal import shows_live
 from semial.training.dataset import SOURCE_HUMAN, SOURCE_PSEUDO, LabelledSet, augment, collate
 from semial.training.progress import fingerprint, load_progress, save_progress
 
@@ -744,7 +745,7 @@ def train(
         MofNCompleteColumn(),
         TimeElapsedColumn(),
     )
-    bar = Progress(*columns, disable=not progress, transient=True)
+    bar = Progress(*columns, disable=not (progress and shows_live()), transient=True)
     with bar, seeded(config.seed, dev), reproducible(dev):
         if saved is not None:  # the dropout masks go on where they stopped
             torch.set_rng_state(saved["torch_rng"].cpu())

@@ -735,3 +735,44 @@ def test_a_run_folder_travels_resume_and_report_from_another_folder(tmp_path, mo
     result = semial_cli("report", moved, "--out", "report")
     assert result.exit_code == 0, result.output
     assert "| frontier / semi | 1 | 1 |" in (elsewhere / "report" / "report.md").read_text()
+
+
+def _start_script_run(out):
+    """A campaign run from Python (not the ``semial`` command, which has its own SIGTERM
+    handler), in a subprocess, once it has stored its first frame."""
+    code = (
+        "import sys; from semial.campaign import campaign_preset, run_campaign, with_overrides\n"
+        "run_campaign(with_overrides(campaign_preset('smoke'), {'threads': 1}), sys.argv[1],"
+        " progress=False, tensorboard=False)"
+    )
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    deadline = time.time() + 600
+    while not any((out / "frames" / "mission_00").glob("*.npz")):
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read()
+        time.sleep(0.02)
+    return proc
+
+
+def test_a_script_run_stopped_by_sigterm_or_sigkill_reads_as_stopped(tmp_path):
+    """run_campaign from a script: SIGTERM unwinds it as Ctrl-C (status.json says
+    "stopped"); after SIGKILL the file keeps its last phase, and read_status says "stopped"
+    since its process is gone."""
+    from semial.campaign.tracking import read_status
+
+    proc = _start_script_run(tmp_path / "terminated")
+    proc.send_signal(signal.SIGTERM)
+    proc.wait()
+    assert b"Terminated" in proc.stderr.read()
+    status = json.loads((tmp_path / "terminated" / "status.json").read_text())
+    assert status["phase"] == "stopped" and status["detail"].startswith("Terminated")
+
+    proc = _start_script_run(tmp_path / "killed")
+    proc.kill()
+    proc.wait()
+    on_disk = json.loads((tmp_path / "killed" / "status.json").read_text())
+    assert on_disk["phase"] not in ("stopped", "finished") and on_disk["pid"] == proc.pid
+    status = read_status(tmp_path / "killed")
+    assert status["phase"] == "stopped" and status["last_phase"] == on_disk["phase"]
+    assert status["detail"].startswith(f"its process {proc.pid} is no longer running")

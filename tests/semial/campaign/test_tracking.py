@@ -4,6 +4,11 @@ TensorBoard's own reader."""
 
 import json
 import math
+import os
+import socket
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +23,7 @@ from semial.campaign.tracking import (
     StatusFile,
     TensorBoardLog,
     read_status,
+    status_line,
 )
 from semial.training.trainer import EpochRecord, TrainResult
 from sim3d.classes import ClassTable
@@ -208,8 +214,82 @@ def test_status_json_is_plain_json(tmp_path):
     data = json.loads((tmp_path / "status.json").read_text())
     assert set(data) == {
         "phase", "mission", "missions_done", "missions_total", "since", "detail", "updated",
-        "eta_s",
+        "eta_s", "pid", "host", "heartbeat",
     }  # fmt: skip
+    assert data["pid"] == os.getpid() and data["host"] == socket.gethostname()
+    status.on_end(None)
+
+
+def test_the_heartbeat_goes_on_between_phases_and_stops_with_the_session(tmp_path, monkeypatch):
+    import semial.campaign.tracking as tracking
+
+    beats = iter(range(10_000))
+    monkeypatch.setattr(tracking, "_now", lambda: f"2026-01-01T00:00:00.{next(beats):06d}")
+    status = StatusFile(tmp_path, total=2, done_rows=[], heartbeat_s=0.01)
+    status.on_start(CONFIG, CLASSES, 0)
+    status.on_phase(0, "training")
+    first = read_status(tmp_path, now=0.0)
+    deadline = time.time() + 10
+    while read_status(tmp_path, now=0.0)["heartbeat"] == first["heartbeat"]:
+        assert time.time() < deadline, "no heartbeat within 10 s"
+        time.sleep(0.01)
+    beaten = read_status(tmp_path, now=0.0)
+    assert {k: v for k, v in beaten.items() if k != "heartbeat"} == {
+        k: v for k, v in first.items() if k != "heartbeat"
+    }  # only the heartbeat moves
+    status.on_end(KeyboardInterrupt("stop"))
+    assert status._beats is None  # the thread has ended
+    ended = (tmp_path / "status.json").read_text()
+    time.sleep(0.1)
+    assert (tmp_path / "status.json").read_text() == ended  # nothing writes it any more
+    assert json.loads(ended)["phase"] == "stopped"
+
+
+def _status(folder, **fields):
+    data = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 4}
+    data.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3, val mIoU 0.512", eta_s=600)
+    (folder / "status.json").write_text(json.dumps({**data, **fields}))
+
+
+def test_a_run_whose_process_is_gone_or_heartbeat_is_old_reads_as_stopped(tmp_path):
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], text=True,
+                          capture_output=True, check=True)  # fmt: skip
+    dead = int(gone.stdout)
+    here = socket.gethostname()
+    beat = "2026-01-01T10:00:00+00:00"
+    at = 1767261600.0  # that heartbeat, in seconds since the epoch
+    _status(tmp_path, pid=dead, host=here, heartbeat=beat)
+    s = read_status(tmp_path, now=at)
+    assert (s["phase"], s["last_phase"]) == ("stopped", "training")
+    assert s["detail"] == f"its process {dead} is no longer running (last: training)"
+    # a process on another machine: judged by its heartbeat alone
+    _status(tmp_path, pid=dead, host="elsewhere", heartbeat=beat)
+    assert read_status(tmp_path, now=at + 299)["phase"] == "training"
+    s = read_status(tmp_path, now=at + 301)
+    assert s["phase"] == "stopped" and s["detail"] == f"no heartbeat since {beat} (last: training)"
+    # this process, alive, with a recent heartbeat: as written
+    _status(tmp_path, pid=os.getpid(), host=here, heartbeat=beat)
+    assert read_status(tmp_path, now=at + 10)["phase"] == "training"
+    # a status.json of a semial before the heartbeat, and an ended run, stay as they are
+    _status(tmp_path)
+    assert read_status(tmp_path)["phase"] == "training"
+    _status(tmp_path, phase="finished", pid=dead, host=here, heartbeat=beat)
+    assert read_status(tmp_path)["phase"] == "finished"
+
+
+def test_a_status_reads_as_one_line():
+    status = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 4}
+    status.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3, val mIoU 0.512", eta_s=600)
+    assert status_line(status) == (
+        "training (mission 1), 1/4 missions, epoch 3, val mIoU 0.512, 10 min left, since "
+        "2026-01-01T10:00:00+00:00"
+    )
+    stopped = dict(status, phase="stopped", detail="no heartbeat since X (last: training)")
+    assert status_line(stopped) == (
+        "stopped, 1/4 missions, no heartbeat since X (last: training), since "
+        "2026-01-01T10:00:00+00:00"
+    )
+    assert status_line(None).startswith("no status.json yet")
 
 
 def test_loggers_that_never_started_write_nothing_at_the_end(tmp_path):

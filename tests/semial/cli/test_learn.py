@@ -269,3 +269,33 @@ def test_print_config_shows_the_resolved_config_and_touches_nothing(tmp_path):
     assert semial_cli("campaign", "--print-config").exit_code == 0  # no --out needed
     missing = semial_cli("campaign", "--preset", "smoke")
     assert missing.exit_code == 2 and "--out" in missing.output
+
+
+# --- status -------------------------------------------------------------------------------
+def test_status_says_stopped_for_a_run_whose_process_is_gone(run, tmp_path):
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], text=True,
+                          capture_output=True, check=True)  # fmt: skip
+    sweep = tmp_path / "sweep"
+    for name, pid in (("a", int(gone.stdout)), ("b", None)):
+        shutil.copytree(run, sweep / name)
+        status = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 2}
+        status.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3", eta_s=120)
+        if pid is not None:
+            status.update(pid=pid, host=socket.gethostname(), heartbeat=status["since"])
+        (sweep / name / "status.json").write_text(json.dumps(status))
+    result = semial_cli("status", sweep)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == [
+        f"{sweep / 'a'}: stopped, 1/2 missions, its process {gone.stdout.strip()} is no longer "
+        f"running (last: training), since 2026-01-01T10:00:00+00:00; resume: semial campaign "
+        f"--resume --out {sweep / 'a'}",
+        f"{sweep / 'b'}: training (mission 1), 1/2 missions, epoch 3, 2 min left, since "
+        "2026-01-01T10:00:00+00:00",  # written by a semial before the heartbeat: as it says
+    ]
+    assert semial_cli("status", run).stdout.startswith(f"{run}: no status.json yet")
+    assert semial_cli("status", tmp_path / "nothing").exit_code == 2
