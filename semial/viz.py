@@ -1,6 +1,7 @@
-"""meshcat views of campaigns: a live viewer that follows a mission, and the static HTML of
-a finished run (scene, every mission's flown path, the final map, and for strategy
-``clicks`` each mission's answered segments coloured by the class answered).
+"""meshcat views of campaigns: a live viewer that follows a campaign while it runs (served
+by that process, gone when it ends), and the static HTML of a run: one self-contained file
+with the scene, every mission's flown path, the final map and, for strategy ``clicks``,
+each mission's answered segments coloured by the class answered; it needs no server.
 
 sim3d draws from plain arrays; this module turns semial's maps and run folders into them.
 """
@@ -64,12 +65,13 @@ def answered_points(
 
 
 class LiveMission:
-    """Streams a campaign to a live meshcat viewer on localhost."""
+    """Streams a campaign to a live meshcat viewer on localhost (:attr:`url`), served by this
+    process: it is there while the process runs, and gone when it ends."""
 
     def __init__(self, config: CampaignConfig, update_map_every: int = 3) -> None:
         area, _ = resolve_scene(config.scene).split(config.evaluation.test_fraction)
         self.classes = area.classes
-        self.viewer = SceneViewer()
+        self.viewer = SceneViewer(quiet=True)  # the caller says where and for how long
         self.viewer.show_scene(area)
         self.viewer.set_view()
         self.update_map_every = update_map_every
@@ -122,7 +124,8 @@ def export_run_html(
     paths = sorted((run / "paths").glob("mission_*.npz"))
     if not paths:
         raise RunFolderError(f"{run} has no finished mission yet (no paths/); nothing to show")
-    with SceneViewer() as viewer:
+    # quiet: the server ends with this function, so its address is of no use to anyone
+    with SceneViewer(quiet=True) as viewer:
         viewer.show_scene(area)
         viewer.set_view()
         for i, f in enumerate(paths):

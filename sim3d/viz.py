@@ -222,16 +222,23 @@ class SceneViewer:
     """A meshcat viewer of one scene and what flies over it.
 
     ``SceneViewer()`` starts meshcat's server on localhost (``zmq_url=None``) or connects to
-    the one at ``zmq_url``; ``open=True`` also opens the page in a web browser. Object names
+    the one at ``zmq_url``; ``open=True`` also opens the page in a web browser. meshcat
+    prints the server's address when it starts; ``quiet=True`` keeps that line back (for a
+    viewer used only to :meth:`export_html`, whose server ends with it: an address printed
+    then would be dead once the program ends); :attr:`url` gives it either way. Object names
     are meshcat paths relative to the viewer's root, e.g. ``"paths/planned"``; setting a
     name again replaces that object. Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, zmq_url: str | None = None, open: bool = False) -> None:
+    def __init__(self, zmq_url: str | None = None, open: bool = False, quiet: bool = False) -> None:
+        import contextlib
+        import io
+
         import meshcat
 
         self._types = _meshcat_types()
-        self._vis = meshcat.Visualizer(zmq_url=zmq_url)
+        with contextlib.redirect_stdout(io.StringIO()) if quiet else contextlib.nullcontext():
+            self._vis = meshcat.Visualizer(zmq_url=zmq_url)
         self._root = self._vis[ROOT]
         self._extent = 100.0
         self._vis["/Grid"].set_property("visible", False)

@@ -155,7 +155,7 @@ def campaign(
         if cfg is None:
             RunFolder.check_paths(out, RunFolder.stored_config(out), ("scene",))
         live = LiveMission(cfg or RunFolder.stored_config(out))
-        typer.echo(f"meshcat viewer: {live.url}")
+        typer.echo(f"meshcat viewer (while this campaign runs): {live.url}")
         on_waypoint = live.on_waypoint
     result = run_campaign(
         cfg,
@@ -254,7 +254,8 @@ def viz(
     force: Annotated[bool, typer.Option(help="Replace an existing HTML file.")] = False,
 ) -> None:
     """Write one self-contained meshcat HTML file of a run (scene, paths, final map, and
-    with strategy clicks each mission's answered segments, coloured by class).
+    with strategy clicks each mission's answered segments, coloured by class); open it in
+    a browser, now or later: it needs no server, and the command prints only its path.
 
     Example: semial viz runs/demo --html runs/demo.html
     """

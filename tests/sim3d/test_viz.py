@@ -259,3 +259,11 @@ def test_browser_top_view_puts_north_up_and_east_right(chromium, exported):
     # The roof spans 14.5 m (pixel centres 20.25..34.75 m): ~167 px, walls seen from above
     # add a little on the sides away from the centre.
     assert 150 < np.ptp(cols) < 200 and 150 < np.ptp(rows) < 200, (np.ptp(cols), np.ptp(rows))
+
+
+def test_a_quiet_viewer_prints_no_address_and_still_has_one(capsys):
+    with SceneViewer() as viewer:
+        assert viewer.url in capsys.readouterr().out  # meshcat's own note of its server
+    with SceneViewer(quiet=True) as viewer:
+        assert viewer.url.startswith("http://127.0.0.1:")
+    assert capsys.readouterr().out == ""

@@ -139,8 +139,9 @@ def test_viz_writes_one_page_of_the_run(run, tmp_path):
     html = tmp_path / "run.html"
     result = semial_cli("viz", run, "--html", html)
     assert result.exit_code == 0, result.output
-    last = result.stdout.splitlines()[-1]  # after meshcat's own note of its server
-    assert last.startswith(f"wrote {html} (") and last.endswith(" MB)")
+    # the file it wrote, and no address of meshcat's server, which ends with the command
+    assert result.stdout.startswith(f"wrote {html} (") and result.stdout.endswith(" MB)\n")
+    assert len(result.stdout.splitlines()) == 1 and "http" not in result.output
     paths = {path for _, path in decode_commands(html.read_text())}
     assert {"/sim3d/missions/mission_00", "/sim3d/frustums/mission_00/001"} <= paths
     assert "/sim3d/map" not in paths  # this run saved no map
