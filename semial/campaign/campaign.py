@@ -284,7 +284,7 @@ def run_campaign(
             StatusFile(run.root, run.config.missions, run.state()["missions"]),
         ]
         if tensorboard:
-            loggers.append(TensorBoardLog(run.root))
+            loggers.append(TensorBoardLog(run.root, run.state()["missions"]))
         hooks = Callbacks([*loggers, *callbacks])
         try:
             rows = _run(run, where, progress, on_waypoint, console, hooks)

@@ -11,8 +11,9 @@ every run folder gets.
   heartbeat is older than :data:`STALE_AFTER_S`) however it was killed.
 - ``tensorboard/``: TensorBoard event files (``tensorboard --logdir runs/study`` compares
   every trial of a sweep): per mission the scores, per-class IoU, the human labelling
-  effort, the re-training's loss and validation curves and example test images (RGB, truth,
-  prediction, uncertainty); the config as HParams.
+  effort and example test images (RGB, truth, prediction, uncertainty); the re-trainings'
+  loss, validation and learning-rate curves over the optimizer steps of all missions, with
+  the mission of each point; the config as HParams.
 
 Another logger (W&B, MLflow...) subclasses :class:`CampaignCallback` and is passed to
 :func:`semial.campaign.run_campaign` as ``callbacks=[...]``. Missions are logged after they
@@ -393,17 +394,23 @@ def _hparam(value):
 
 class TensorBoardLog(CampaignCallback):
     """TensorBoard event files in ``root/tensorboard``: at step = mission the
-    :data:`SCALARS`, ``iou/<class>``, ``retrain/loss_mission_M`` and
-    ``retrain/val_miou_mission_M`` at step = epoch, example images
+    :data:`SCALARS`, ``iou/<class>`` and example images
     (``examples/rgb|truth|prediction|uncertainty``, uncertainty as mutual information /
-    ln K) and, for a new run, the config as HParams with the scores as its metrics."""
+    ln K); the re-trainings as one curve per quantity, ``retrain/loss`` (nats),
+    ``retrain/val_miou`` and ``retrain/lr``, at each epoch's end with the step counted in
+    optimizer steps across all missions (mission m's first epoch follows the last epoch of
+    m - 1), and ``retrain/mission`` at the same steps, the mission each point belongs to;
+    for a new run, the config as HParams with the scores as its metrics. ``done_rows``: the
+    rows of the missions a resumed run has done, whose steps its curves continue from."""
 
     wants_examples = True
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, done_rows: list[dict] | tuple = ()) -> None:
         self.logdir = Path(root) / TENSORBOARD_DIR
         self.writer = None
         self.classes: ClassTable | None = None
+        self.steps_before = sum(int(r.get("train_steps", 0)) for r in done_rows)
+        """Optimizer steps of the re-trainings logged before the next mission's."""
 
     def on_start(self, config, classes, first_mission) -> None:
         from torch.utils.tensorboard import SummaryWriter
@@ -433,9 +440,14 @@ class TensorBoardLog(CampaignCallback):
                 w.add_scalar(tag, float(row[key]), m)
         for name, value in zip(classes.names, row.get("iou") or [], strict=False):
             w.add_scalar(f"iou/{name}", math.nan if value is None else float(value), m)
+        per_epoch = result.steps // max(result.epochs_run, 1)  # every epoch has as many
         for record in result.history:
-            w.add_scalar(f"retrain/loss_mission_{m}", record.train_loss, record.epoch)
-            w.add_scalar(f"retrain/val_miou_mission_{m}", record.val_miou, record.epoch)
+            step = self.steps_before + (record.epoch + 1) * per_epoch
+            w.add_scalar("retrain/loss", record.train_loss, step)
+            w.add_scalar("retrain/val_miou", record.val_miou, step)
+            w.add_scalar("retrain/lr", record.lr, step)
+            w.add_scalar("retrain/mission", m, step)
+        self.steps_before += result.steps
         if examples is not None:
             w.add_images("examples/rgb", examples.rgb, m, dataformats="NHWC")
             w.add_images("examples/truth", classes.colourise(examples.truth), m, dataformats="NHWC")

@@ -106,10 +106,16 @@ def test_a_run_tells_its_loggers_every_step(smoke_run):
     ]
     names = json.loads((out / "state.json").read_text())["class_names"]
     assert {f"iou/{n}" for n in names} <= set(events.Tags()["scalars"])
-    for m in (0, 1):  # history/mission_XX.csv: the re-training curve TensorBoard shows
+    # history/mission_XX.csv: the re-training curves TensorBoard shows, one after the other
+    # over the optimizer steps of both missions, each point with its mission
+    mission_of = {e.step: int(e.value) for e in events.Scalars("retrain/mission")}
+    loss = events.Scalars("retrain/loss")
+    assert [e.step for e in loss] == sorted(mission_of)
+    assert loss[-1].step == sum(int(r["train_steps"]) for r in rows)
+    for m in (0, 1):
         with open(out / "history" / f"mission_{m:02d}.csv", newline="") as f:
             history = list(csv.DictReader(f))
-        curve = [round(e.value, 4) for e in events.Scalars(f"retrain/loss_mission_{m}")]
+        curve = [round(e.value, 4) for e in loss if mission_of[e.step] == m]
         assert [round(float(r["train_loss"]), 4) for r in history] == curve
     log = (out / "log.txt").read_text()
     assert "session: start" in log and "mission 1: re-fusing" in log

@@ -96,9 +96,17 @@ def test_tensorboard_event_files_hold_scores_curves_images_and_hparams(tmp_path)
     assert [e.value for e in events.Scalars("labels/human_images")] == [10, 20]
     assert [e.value for e in events.Scalars("iou/road")] == [0.5, 0.5]
     assert all(math.isnan(e.value) for e in events.Scalars("iou/roof"))  # absent class
-    loss = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/loss_mission_0")]
-    assert loss == [(0, 1.5), (1, 1.2), (2, 1.1)]
-    assert len(events.Scalars("retrain/val_miou_mission_1")) == 2
+    # one curve per quantity over the steps of all missions: mission 0 trained 3 epochs of
+    # 10 steps (steps 10, 20, 30), mission 1 two more (40, 50)
+    loss = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/loss")]
+    assert loss == [(10, 1.5), (20, 1.2), (30, 1.1), (40, 1.4), (50, 1.0)]
+    assert [(e.step, e.value) for e in events.Scalars("retrain/mission")] == [
+        (10, 0), (20, 0), (30, 0), (40, 1), (50, 1)
+    ]  # fmt: skip
+    val = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/val_miou")]
+    assert val == [(10, 0.3), (20, 0.4), (30, 0.5), (40, 0.3), (50, 0.4)]
+    assert [e.value for e in events.Scalars("retrain/lr")] == [pytest.approx(1e-3)] * 5
+    assert not [t for t in events.Tags()["scalars"] if "_mission_" in t]  # no tag per mission
     tags = events.Tags()["images"]
     assert sorted(tags) == [f"examples/{k}" for k in ("prediction", "rgb", "truth", "uncertainty")]
     assert [e.step for e in events.Images("examples/truth")] == [0, 1]
@@ -123,14 +131,18 @@ def test_tensorboard_event_files_hold_scores_curves_images_and_hparams(tmp_path)
 
 
 def test_a_resumed_run_adds_no_second_hparams_session(tmp_path):
+    done = []
     for first in (0, 1):
-        log = TensorBoardLog(tmp_path)
+        log = TensorBoardLog(tmp_path, done)
         log.on_start(CONFIG, CLASSES, first)
         log.on_mission_end(row(first, 0.4 + first / 10), result(), None)
         log.on_end(None)
+        done.append({**row(first, 0.4), "train_steps": 30})
     events = read_events(tmp_path / "tensorboard")  # two event files, one per session
     assert [e.step for e in events.Scalars("metrics/miou")] == [0, 1]
     assert events.Tags()["images"] == []  # no examples handed over
+    # the resumed session's curve goes on from the steps of the missions done before
+    assert [e.step for e in events.Scalars("retrain/loss")] == [10, 20, 30, 40, 50, 60]
 
 
 def test_log_file_has_a_timestamped_line_per_step_across_sessions(tmp_path):
