@@ -120,3 +120,15 @@ def test_the_checkout_reports_its_own_commit():
     commit, dirty = git_state()
     assert commit == head and isinstance(dirty, bool)
     assert provenance()["git_commit"] == head
+
+
+def test_the_citation_file_names_the_packages_version_and_licence():
+    # CITATION.cff said MIT while LICENSE and pyproject.toml say BSD-3-Clause.
+    top = {}
+    for line in (REPO / "CITATION.cff").read_text().splitlines():
+        if ":" in line and not line.startswith((" ", "-")):
+            key, value = line.split(":", 1)
+            top[key] = value.strip().strip('"')
+    assert top["license"] == PYPROJECT["license"] == "BSD-3-Clause"
+    assert (REPO / "LICENSE").read_text().startswith("BSD 3-Clause License")
+    assert top["version"] == PYPROJECT["version"]
