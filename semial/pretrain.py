@@ -271,11 +271,18 @@ def pretrained_checkpoint(
 
     Cached under ``cache_dir()/models``, keyed by the pre-training config, the mission
     camera, the model preset, the source scene's content hash (in place of its name or
-    path), the precision it trains in (float32 or bfloat16, part of the training settings)
-    and the code version (``CODE_VERSION`` and semial's version), so a changed scene
-    or upgraded code never reuses an old model, and a renamed or moved one does. Concurrent
-    processes asking for one key wait for one build. With ``out`` the checkpoint is written
-    there instead (an existing file only with ``force``)."""
+    path), the precision it trains in (float32 or bfloat16, part of the training settings),
+    torch's thread count, the kind of device and the code version (``CODE_VERSION`` and
+    semial's version), so a changed scene or upgraded code never reuses an old model, and a
+    renamed or moved one does. The thread count is part of the key because it changes the
+    weights: oneDNN splits the backward pass's sums by thread, so (measured with torch 2.13
+    on the CPU) three Adam steps of the ``cpu`` network on one batch of four 64 px images
+    gave weights up to 5e-3 apart at 1 and at 2 threads, while either count repeated gave
+    them bit for bit (the inference forward pass alone was bit-identical). A run with
+    another ``threads`` therefore pre-trains its own model once, and a run's results stay a
+    function of its config and thread count. Concurrent processes asking for one key wait
+    for one build. With ``out`` the checkpoint is written there instead (an existing file
+    only with ``force``). ``semial cache`` lists the entries (:mod:`semial.cache`)."""
     console = make_console(quiet=not progress)
     preset = MODEL_PRESETS[model_preset].with_autocast(autocast_of(precision))
     crop = min(config.crop_size, image_size)
@@ -293,8 +300,8 @@ def pretrained_checkpoint(
         "crop_size": crop,
         "fov_deg": fov_deg,
         "scene_hash": scene_hash,
-        # Float sums, hence the trained weights, depend on torch's thread count and on
-        # the kind of device (CUDA kernels differ from the CPU's).
+        # Float sums, hence the trained weights, depend on torch's thread count (see the
+        # docstring) and on the kind of device (CUDA kernels differ from the CPU's).
         "threads": torch.get_num_threads(),
         "device": resolve_device(device).type,
         "code_version": CODE_VERSION,

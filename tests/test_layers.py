@@ -23,6 +23,7 @@ LAYERS = (
     "semial.labelling",
     "semial.planning",
     "semial.pretrain",
+    "semial.cache",
     "semial.campaign",
     "semial.analysis",
     "semial.continual",

@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+from semial.cli import cache as cache_cmds
 from semial.cli import demo as demo_cmds
 from semial.cli import learn as learn_cmds
 from semial.cli import scene as scene_cmds
@@ -52,6 +53,7 @@ app.command("list")(learn_cmds.list_)
 app.command("viz")(learn_cmds.viz)
 app.command("upgrade")(learn_cmds.upgrade)
 app.command("status")(learn_cmds.status)
+app.command("cache")(cache_cmds.cache)
 app.command("sweep")(sweep_cmds.sweep)
 app.command("sequence")(sequence_cmds.sequence)
 

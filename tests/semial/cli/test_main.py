@@ -87,7 +87,7 @@ def test_version_and_help():
     "command",
     [
         "demo", "pretrain", "campaign", "report", "viz", "sweep", "sequence", "list", "upgrade",
-        "status", "scene build town", "scene info", "scene render", "scene import potsdam",
+        "status", "cache", "scene build town", "scene info", "scene render", "scene import potsdam",
         "scene import rasters", "scene import pointcloud",
     ],
 )  # fmt: skip
