@@ -48,7 +48,8 @@ and every ``--out`` lies in a temporary folder or in a decoy folder of user file
 ``$SEMIAL_CACHE`` and the working folder are temporary folders too. Before and after the
 run, every file read from ``../shared/data``, the recipes, sweep specs, seeds, the Potsdam
 layout and the decoy folder are hashed: a file missing or changed counts as lost. Exit
-code 1 when any traceback or lost file.
+code 1 when any traceback or lost file; 77 (nothing run) on a clone without the files of
+``../shared/data`` the importer seeds are cut from (:data:`SHARED_SEEDS`).
 
 Not part of ``make test``. Run from the repository root::
 
@@ -105,6 +106,14 @@ from hypothesis import strategies as st  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("SEMIAL_SHARED_DATA", REPO.parent / "shared" / "data"))
+BRIGHTON = SHARED / "odm-brighton" / "brighton_small.laz"
+AHN3 = SHARED / "ahn3-delft" / "ahn3_cropped_2.laz"
+LAUSANNE = SHARED / "swisstopo-lausanne" / "lidar.laz"
+LAUSANNE_RGB = SHARED / "swisstopo-lausanne" / "ref-img.tif"
+SHARED_SEEDS = (BRIGHTON, AHN3, LAUSANNE, LAUSANNE_RGB)
+"""The files of ``../shared/data`` the seeds of the importer targets are cut from."""
+NO_DATA_EXIT = 77
+"""Exit code when they are absent (a clone without ``../shared/data``): nothing was run."""
 PRODUCT = (str(REPO / "semial") + os.sep, str(REPO / "sim3d") + os.sep)
 
 DEFAULT_SHARES = {
@@ -738,9 +747,9 @@ def _las_subsets(folder: Path) -> None:
     import laspy
 
     windows = {
-        "brighton": (SHARED / "odm-brighton" / "brighton_small.laz", None, 5.0),
-        "ahn3": (SHARED / "ahn3-delft" / "ahn3_cropped_2.laz", None, 12.0),
-        "lausanne": (SHARED / "swisstopo-lausanne" / "lidar.laz", (2690200.0, 1234100.0), 12.0),
+        "brighton": (BRIGHTON, None, 5.0),
+        "ahn3": (AHN3, None, 12.0),
+        "lausanne": (LAUSANNE, (2690200.0, 1234100.0), 12.0),
     }
     for name, (src, centre, half) in windows.items():
         las = laspy.read(src)
@@ -776,7 +785,7 @@ def _raster_seeds(folder: Path) -> dict[str, Path]:
     import cv2
     import tifffile
 
-    src = SHARED / "swisstopo-lausanne" / "ref-img.tif"
+    src = LAUSANNE_RGB
     img = tifffile.imread(src)
     crop = np.ascontiguousarray(img[100:148, 200:264])  # 48 x 64 px
     x0, y0, gsd = 2690000.0 + 200 * 0.5, 1234200.0 - 100 * 0.5, 0.5
@@ -2223,6 +2232,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--progress", type=int, default=250, help="print every N examples")
     parser.add_argument("--refusals", type=int, default=0, help="print the N commonest refusals")
     args = parser.parse_args(argv)
+    missing = [str(p) for p in SHARED_SEEDS if not p.is_file()]
+    if missing:  # the seeds of the importer targets are cut from them before any target
+        print(
+            f"real data sets absent ({', '.join(missing)}); put ../shared/data next to the "
+            "repository or set SEMIAL_SHARED_DATA",
+            file=sys.stderr,
+        )
+        return NO_DATA_EXIT
     KEEP_DIR = args.keep.absolute() if args.keep else None
     MEMORY_BYTES = int(args.memory_gb * (1 << 30))
     PROGRESS["every"] = args.progress

@@ -31,6 +31,10 @@ SMOKE_RUNS = {
 }
 """Each benchmark's smallest arguments and a line its output must contain."""
 
+NO_DATA_EXIT = 77
+"""fuzz_inputs.py's exit code without the files of ../shared/data it cuts seeds from (its
+``NO_DATA_EXIT``): the test skips, as the real-data tests do on such a clone."""
+
 
 def test_every_benchmark_has_a_smoke_run():
     scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
@@ -55,5 +59,24 @@ def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
         timeout=900,
     )
     out = done.stdout + done.stderr
+    if script == "fuzz_inputs.py" and done.returncode == NO_DATA_EXIT:
+        pytest.skip(done.stderr.strip())  # as the real-data tests skip on such a clone
     assert done.returncode == 0, out[-3000:]
     assert expected in out, out[-3000:]
+
+
+def test_the_fuzz_run_without_the_shared_data_says_so_and_runs_nothing(tmp_path):
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "SEMIAL_SHARED_DATA": str(tmp_path)}
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "fuzz_inputs.py"), "--examples", "1"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == NO_DATA_EXIT, done.stdout + done.stderr
+    assert done.stdout == "" and list(tmp_path.iterdir()) == []
+    line = done.stderr.strip()
+    assert line.startswith(f"real data sets absent ({tmp_path / 'odm-brighton'}")
+    assert line.endswith("put ../shared/data next to the repository or set SEMIAL_SHARED_DATA")
