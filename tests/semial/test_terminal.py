@@ -41,10 +41,14 @@ def test_make_console_quiet_writes_nothing(capsys):
 
 
 def test_sigterm_raises_terminated_inside_the_block_and_is_restored_after():
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
-    with pytest.raises(Terminated), sigterm_as_interrupt():
-        os.kill(os.getpid(), signal.SIGTERM)
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    # (the semial command, run by other tests in this process, leaves its own handler)
+    previous = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        with pytest.raises(Terminated), sigterm_as_interrupt():
+            os.kill(os.getpid(), signal.SIGTERM)
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     assert issubclass(Terminated, KeyboardInterrupt)  # unwinds as Ctrl-C does
 
 
