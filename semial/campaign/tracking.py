@@ -368,9 +368,9 @@ def read_status(
 
 
 def status_line(status: dict | None) -> str:
-    """One line of a run's status (:func:`read_status`): phase and mission, missions done
-    of all, the detail, and the minutes left where known; a stopped run with the command
-    that resumes it."""
+    """One line of a run's status (:func:`read_status`; None: there is none): the phase
+    (with the mission, while it runs), missions done of all, the detail (the epoch, or why
+    it stopped), the minutes left while it runs and where known, and since when."""
     if status is None:
         return "no status.json yet (not started, or of a semial before it)"
     phase = status.get("phase", "?")
