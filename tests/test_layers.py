@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS = (
     "sim3d",
+    "semial.terminal",
     "semial.registry",
     "semial.config_io",
     "semial.provenance",
@@ -22,6 +23,7 @@ LAYERS = (
     "semial.labelling",
     "semial.planning",
     "semial.pretrain",
+    "semial.cache",
     "semial.campaign",
     "semial.analysis",
     "semial.continual",

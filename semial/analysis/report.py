@@ -293,6 +293,7 @@ def _paths_figure(run: RunRecord, path: Path) -> Path | None:
         return None
     from matplotlib.patches import Rectangle
 
+    RunFolder.check_paths(run.root, run.config, ("scene",))  # one line if it has moved
     scene, (dx, dy), test = scene_areas(run.config)
     sx, sy = scene.size_m
     fig, ax = plt.subplots(figsize=(6, 6 * sy / sx))
@@ -368,6 +369,7 @@ def _seen_tables(agg: dict, runs: list[RunRecord]) -> list[str]:
         ):  # no human waypoint images, or runs written without their paths
             continue
         if first.scene not in areas:
+            RunFolder.check_paths(members[0].root, first, ("scene",))
             area = flown_area(first)
             whole = first.evaluation.scene is not None  # the raster is the whole town's
             areas[first.scene] = (area, district_raster(area) if whole else None)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import field, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
@@ -48,7 +49,9 @@ __all__ = [
     "PRESETS",
     "PRESET_DESCRIPTIONS",
     "PretrainConfig",
+    "PATH_KEYS",
     "RetrainingConfig",
+    "absolute_paths",
     "campaign_areas",
     "campaign_preset",
     "check_classes",
@@ -442,6 +445,41 @@ def check_classes(config: CampaignConfig) -> None:
         )
 
 
+PATH_KEYS = (
+    "scene",
+    "evaluation.scene",
+    "pretrain.scene",
+    "pretrain.weights",
+    "retraining.replay",
+)
+"""The config keys that may name a file or folder (the scene keys also a recipe name)."""
+
+
+def absolute_paths(config: CampaignConfig, base: str | os.PathLike | None = None) -> CampaignConfig:
+    """``config`` with every file and folder it names (:data:`PATH_KEYS`) as an absolute
+    path, relative ones taken against ``base`` (default: the working folder): what a run
+    folder keeps, so that it reads the same from any folder and after it is moved. Scene
+    keys follow :func:`sim3d.recipes.absolute_spec` (a recipe name stays a name); the start
+    weights (``~`` expanded, as they are read) and the replay buffer are always paths."""
+    from sim3d.recipes import absolute_spec
+
+    here = Path(base or Path.cwd())
+
+    def file(path: str | None, user: bool = False) -> str | None:
+        if path is None:
+            return None
+        return os.path.abspath(here / (Path(path).expanduser() if user else Path(path)))
+
+    e, p, r = config.evaluation, config.pretrain, config.retraining
+    return replace(
+        config,
+        scene=absolute_spec(config.scene, here),
+        evaluation=replace(e, scene=None if e.scene is None else absolute_spec(e.scene, here)),
+        pretrain=replace(p, scene=absolute_spec(p.scene, here), weights=file(p.weights, True)),
+        retraining=replace(r, replay=file(r.replay)),
+    )
+
+
 def resolve_threads(threads: int) -> int:
     """The torch thread count a run uses: ``threads``, or with 0 the cores this process
     may run on."""
@@ -587,6 +625,8 @@ def with_overrides(config: CampaignConfig, overrides: dict) -> CampaignConfig:
     merged = merge_overrides(to_plain(config), overrides)
     evaluation = overrides.get("evaluation")
     names_test = isinstance(evaluation, dict) and "scene" in evaluation
-    if "scene" in overrides and overrides["scene"] != config.scene and not names_test:
-        merged["evaluation"] = {**merged.get("evaluation", {}), "scene": None}
+    scored_on = merged.get("evaluation", {})
+    moved = "scene" in overrides and overrides["scene"] != config.scene and not names_test
+    if moved and isinstance(scored_on, dict):  # not a table: from_plain names the key
+        merged["evaluation"] = {**scored_on, "scene": None}
     return from_plain(CampaignConfig, merged)

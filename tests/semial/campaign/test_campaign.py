@@ -106,10 +106,16 @@ def test_a_run_tells_its_loggers_every_step(smoke_run):
     ]
     names = json.loads((out / "state.json").read_text())["class_names"]
     assert {f"iou/{n}" for n in names} <= set(events.Tags()["scalars"])
-    for m in (0, 1):  # history/mission_XX.csv: the re-training curve TensorBoard shows
+    # history/mission_XX.csv: the re-training curves TensorBoard shows, one after the other
+    # over the optimizer steps of both missions, each point with its mission
+    mission_of = {e.step: int(e.value) for e in events.Scalars("retrain/mission")}
+    loss = events.Scalars("retrain/loss")
+    assert [e.step for e in loss] == sorted(mission_of)
+    assert loss[-1].step == sum(int(r["train_steps"]) for r in rows)
+    for m in (0, 1):
         with open(out / "history" / f"mission_{m:02d}.csv", newline="") as f:
             history = list(csv.DictReader(f))
-        curve = [round(e.value, 4) for e in events.Scalars(f"retrain/loss_mission_{m}")]
+        curve = [round(e.value, 4) for e in loss if mission_of[e.step] == m]
         assert [round(float(r["train_loss"]), 4) for r in history] == curve
     log = (out / "log.txt").read_text()
     assert "session: start" in log and "mission 1: re-fusing" in log
@@ -733,3 +739,81 @@ def test_a_damaged_metrics_csv_is_written_again_from_the_state(first_of_two, tmp
     _damage(out / "metrics.csv", "cut")
     run_campaign(None, out, resume=True, progress=False)
     assert (out / "metrics.csv").read_bytes() == (ref / "metrics.csv").read_bytes()
+
+
+class _StopAfterMission0(CampaignCallback):
+    def on_mission_end(self, row, result, examples):
+        raise KeyboardInterrupt  # as Ctrl-C just after mission 0 is committed
+
+
+def test_a_run_folder_travels_resume_and_report_from_another_folder(tmp_path, monkeypatch):
+    """Started in one folder on a scene folder given relative to it, stopped after mission
+    0; moved, then resumed and reported from another folder: it finishes its missions on
+    the scene it started with."""
+    from semial.analysis.report import load_run
+    from sim3d.recipes import resolve_scene
+    from tests.semial.cli.runner import semial_cli
+
+    start, elsewhere = tmp_path / "start", tmp_path / "elsewhere"
+    resolve_scene("smoke").save(start / "scenes_out" / "synth")
+    elsewhere.mkdir()
+    monkeypatch.chdir(start)
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(
+            smoke(threads=1, scene="scenes_out/synth"),
+            "runs/a",
+            progress=False,
+            callbacks=[_StopAfterMission0()],
+        )
+    monkeypatch.chdir(elsewhere)
+    moved = tmp_path / "moved"
+    shutil.move(start / "runs" / "a", moved)
+    result = semial_cli("campaign", "--resume", "--out", moved, "--quiet", "--no-tensorboard")
+    assert result.exit_code == 0, result.output
+    rows = load_run(moved).rows
+    assert [r["mission"] for r in rows] == [0, 1]
+    assert load_run(moved).config.scene == str(start / "scenes_out" / "synth")
+    result = semial_cli("report", moved, "--out", "report")
+    assert result.exit_code == 0, result.output
+    assert "| frontier / semi | 1 | 1 |" in (elsewhere / "report" / "report.md").read_text()
+
+
+def _start_script_run(out):
+    """A campaign run from Python (not the ``semial`` command, which has its own SIGTERM
+    handler), in a subprocess, once it has stored its first frame."""
+    code = (
+        "import sys; from semial.campaign import campaign_preset, run_campaign, with_overrides\n"
+        "run_campaign(with_overrides(campaign_preset('smoke'), {'threads': 1}), sys.argv[1],"
+        " progress=False, tensorboard=False)"
+    )
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    deadline = time.time() + 600
+    while not any((out / "frames" / "mission_00").glob("*.npz")):
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read()
+        time.sleep(0.02)
+    return proc
+
+
+def test_a_script_run_stopped_by_sigterm_or_sigkill_reads_as_stopped(tmp_path):
+    """run_campaign from a script: SIGTERM unwinds it as Ctrl-C (status.json says
+    "stopped"); after SIGKILL the file keeps its last phase, and read_status says "stopped"
+    since its process is gone."""
+    from semial.campaign.tracking import read_status
+
+    proc = _start_script_run(tmp_path / "terminated")
+    proc.send_signal(signal.SIGTERM)
+    proc.wait()
+    assert b"Terminated" in proc.stderr.read()
+    status = json.loads((tmp_path / "terminated" / "status.json").read_text())
+    assert status["phase"] == "stopped" and status["detail"].startswith("Terminated")
+
+    proc = _start_script_run(tmp_path / "killed")
+    proc.kill()
+    proc.wait()
+    on_disk = json.loads((tmp_path / "killed" / "status.json").read_text())
+    assert on_disk["phase"] not in ("stopped", "finished") and on_disk["pid"] == proc.pid
+    status = read_status(tmp_path / "killed")
+    assert status["phase"] == "stopped" and status["last_phase"] == on_disk["phase"]
+    assert status["detail"].startswith(f"its process {proc.pid} is no longer running")

@@ -4,6 +4,11 @@ TensorBoard's own reader."""
 
 import json
 import math
+import os
+import socket
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +23,7 @@ from semial.campaign.tracking import (
     StatusFile,
     TensorBoardLog,
     read_status,
+    status_line,
 )
 from semial.training.trainer import EpochRecord, TrainResult
 from sim3d.classes import ClassTable
@@ -90,9 +96,17 @@ def test_tensorboard_event_files_hold_scores_curves_images_and_hparams(tmp_path)
     assert [e.value for e in events.Scalars("labels/human_images")] == [10, 20]
     assert [e.value for e in events.Scalars("iou/road")] == [0.5, 0.5]
     assert all(math.isnan(e.value) for e in events.Scalars("iou/roof"))  # absent class
-    loss = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/loss_mission_0")]
-    assert loss == [(0, 1.5), (1, 1.2), (2, 1.1)]
-    assert len(events.Scalars("retrain/val_miou_mission_1")) == 2
+    # one curve per quantity over the steps of all missions: mission 0 trained 3 epochs of
+    # 10 steps (steps 10, 20, 30), mission 1 two more (40, 50)
+    loss = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/loss")]
+    assert loss == [(10, 1.5), (20, 1.2), (30, 1.1), (40, 1.4), (50, 1.0)]
+    assert [(e.step, e.value) for e in events.Scalars("retrain/mission")] == [
+        (10, 0), (20, 0), (30, 0), (40, 1), (50, 1)
+    ]  # fmt: skip
+    val = [(e.step, round(e.value, 3)) for e in events.Scalars("retrain/val_miou")]
+    assert val == [(10, 0.3), (20, 0.4), (30, 0.5), (40, 0.3), (50, 0.4)]
+    assert [e.value for e in events.Scalars("retrain/lr")] == [pytest.approx(1e-3)] * 5
+    assert not [t for t in events.Tags()["scalars"] if "_mission_" in t]  # no tag per mission
     tags = events.Tags()["images"]
     assert sorted(tags) == [f"examples/{k}" for k in ("prediction", "rgb", "truth", "uncertainty")]
     assert [e.step for e in events.Images("examples/truth")] == [0, 1]
@@ -117,14 +131,18 @@ def test_tensorboard_event_files_hold_scores_curves_images_and_hparams(tmp_path)
 
 
 def test_a_resumed_run_adds_no_second_hparams_session(tmp_path):
+    done = []
     for first in (0, 1):
-        log = TensorBoardLog(tmp_path)
+        log = TensorBoardLog(tmp_path, done)
         log.on_start(CONFIG, CLASSES, first)
         log.on_mission_end(row(first, 0.4 + first / 10), result(), None)
         log.on_end(None)
+        done.append({**row(first, 0.4), "train_steps": 30})
     events = read_events(tmp_path / "tensorboard")  # two event files, one per session
     assert [e.step for e in events.Scalars("metrics/miou")] == [0, 1]
     assert events.Tags()["images"] == []  # no examples handed over
+    # the resumed session's curve goes on from the steps of the missions done before
+    assert [e.step for e in events.Scalars("retrain/loss")] == [10, 20, 30, 40, 50, 60]
 
 
 def test_log_file_has_a_timestamped_line_per_step_across_sessions(tmp_path):
@@ -208,8 +226,82 @@ def test_status_json_is_plain_json(tmp_path):
     data = json.loads((tmp_path / "status.json").read_text())
     assert set(data) == {
         "phase", "mission", "missions_done", "missions_total", "since", "detail", "updated",
-        "eta_s",
+        "eta_s", "pid", "host", "heartbeat",
     }  # fmt: skip
+    assert data["pid"] == os.getpid() and data["host"] == socket.gethostname()
+    status.on_end(None)
+
+
+def test_the_heartbeat_goes_on_between_phases_and_stops_with_the_session(tmp_path, monkeypatch):
+    import semial.campaign.tracking as tracking
+
+    beats = iter(range(10_000))
+    monkeypatch.setattr(tracking, "_now", lambda: f"2026-01-01T00:00:00.{next(beats):06d}")
+    status = StatusFile(tmp_path, total=2, done_rows=[], heartbeat_s=0.01)
+    status.on_start(CONFIG, CLASSES, 0)
+    status.on_phase(0, "training")
+    first = read_status(tmp_path, now=0.0)
+    deadline = time.time() + 10
+    while read_status(tmp_path, now=0.0)["heartbeat"] == first["heartbeat"]:
+        assert time.time() < deadline, "no heartbeat within 10 s"
+        time.sleep(0.01)
+    beaten = read_status(tmp_path, now=0.0)
+    assert {k: v for k, v in beaten.items() if k != "heartbeat"} == {
+        k: v for k, v in first.items() if k != "heartbeat"
+    }  # only the heartbeat moves
+    status.on_end(KeyboardInterrupt("stop"))
+    assert status._beats is None  # the thread has ended
+    ended = (tmp_path / "status.json").read_text()
+    time.sleep(0.1)
+    assert (tmp_path / "status.json").read_text() == ended  # nothing writes it any more
+    assert json.loads(ended)["phase"] == "stopped"
+
+
+def _status(folder, **fields):
+    data = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 4}
+    data.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3, val mIoU 0.512", eta_s=600)
+    (folder / "status.json").write_text(json.dumps({**data, **fields}))
+
+
+def test_a_run_whose_process_is_gone_or_heartbeat_is_old_reads_as_stopped(tmp_path):
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], text=True,
+                          capture_output=True, check=True)  # fmt: skip
+    dead = int(gone.stdout)
+    here = socket.gethostname()
+    beat = "2026-01-01T10:00:00+00:00"
+    at = 1767261600.0  # that heartbeat, in seconds since the epoch
+    _status(tmp_path, pid=dead, host=here, heartbeat=beat)
+    s = read_status(tmp_path, now=at)
+    assert (s["phase"], s["last_phase"]) == ("stopped", "training")
+    assert s["detail"] == f"its process {dead} is no longer running (last: training)"
+    # a process on another machine: judged by its heartbeat alone
+    _status(tmp_path, pid=dead, host="elsewhere", heartbeat=beat)
+    assert read_status(tmp_path, now=at + 299)["phase"] == "training"
+    s = read_status(tmp_path, now=at + 301)
+    assert s["phase"] == "stopped" and s["detail"] == f"no heartbeat since {beat} (last: training)"
+    # this process, alive, with a recent heartbeat: as written
+    _status(tmp_path, pid=os.getpid(), host=here, heartbeat=beat)
+    assert read_status(tmp_path, now=at + 10)["phase"] == "training"
+    # a status.json of a semial before the heartbeat, and an ended run, stay as they are
+    _status(tmp_path)
+    assert read_status(tmp_path)["phase"] == "training"
+    _status(tmp_path, phase="finished", pid=dead, host=here, heartbeat=beat)
+    assert read_status(tmp_path)["phase"] == "finished"
+
+
+def test_a_status_reads_as_one_line():
+    status = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 4}
+    status.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3, val mIoU 0.512", eta_s=600)
+    assert status_line(status) == (
+        "training (mission 1), 1/4 missions, epoch 3, val mIoU 0.512, 10 min left, since "
+        "2026-01-01T10:00:00+00:00"
+    )
+    stopped = dict(status, phase="stopped", detail="no heartbeat since X (last: training)")
+    assert status_line(stopped) == (
+        "stopped, 1/4 missions, no heartbeat since X (last: training), since "
+        "2026-01-01T10:00:00+00:00"
+    )
+    assert status_line(None).startswith("no status.json yet")
 
 
 def test_loggers_that_never_started_write_nothing_at_the_end(tmp_path):

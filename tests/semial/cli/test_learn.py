@@ -139,8 +139,9 @@ def test_viz_writes_one_page_of_the_run(run, tmp_path):
     html = tmp_path / "run.html"
     result = semial_cli("viz", run, "--html", html)
     assert result.exit_code == 0, result.output
-    last = result.stdout.splitlines()[-1]  # after meshcat's own note of its server
-    assert last.startswith(f"wrote {html} (") and last.endswith(" MB)")
+    # the file it wrote, and no address of meshcat's server, which ends with the command
+    assert result.stdout.startswith(f"wrote {html} (") and result.stdout.endswith(" MB)\n")
+    assert len(result.stdout.splitlines()) == 1 and "http" not in result.output
     paths = {path for _, path in decode_commands(html.read_text())}
     assert {"/sim3d/missions/mission_00", "/sim3d/frustums/mission_00/001"} <= paths
     assert "/sim3d/map" not in paths  # this run saved no map
@@ -163,6 +164,39 @@ def test_viz_refuses_bad_input(run, tmp_path):
         semial_cli("viz", empty, "--html", tmp_path / "a.html"), "has no finished mission yet"
     )
     assert not (tmp_path / "a.html").exists()
+
+
+def test_report_and_viz_read_a_run_folder_from_anywhere_and_after_a_move(tmp_path, monkeypatch):
+    """A run started in one folder on a scene folder given there as a relative path: report
+    and viz from another folder, and after the run folder moved; once the scene is gone,
+    one line naming it and the mend."""
+    start, elsewhere = tmp_path / "start", tmp_path / "elsewhere"
+    make_scene(h=200, w=200).save(start / "scenes_out" / "synth")
+    elsewhere.mkdir()
+    monkeypatch.chdir(start)
+    config = with_overrides(campaign_preset("smoke"), {"scene": "scenes_out/synth"})
+    with RunFolder.open("runs/a", config, False, False) as run:
+        path = np.array([[10.0, 10.0, 25.0], [40.0, 10.0, 25.0], [40.0, 40.0, 25.0]])
+        run.save_arrays("paths", 0, path=path, waypoints=path[[0, 2]])
+        row = dict(mission=0, planner="frontier", strategy="semi", seed=0, human_images=5)
+        row.update(human_pixels=1500, pseudo_pixels=300, train_images=4, train_steps=40)
+        row.update(miou=0.25, accuracy=0.5, ece=0.125, flight_time_s=88.0)
+        run.commit_mission(row)
+    monkeypatch.chdir(elsewhere)
+    for folder in (start / "runs" / "a", tmp_path / "moved"):
+        if not folder.exists():
+            shutil.move(start / "runs" / "a", folder)
+        result = semial_cli("report", folder, "--out", f"report-{folder.name}")
+        assert result.exit_code == 0, result.output
+        assert (elsewhere / f"report-{folder.name}" / f"paths_{folder.name}.png").is_file()
+        result = semial_cli("viz", folder, "--html", f"viz-{folder.name}.html")
+        assert result.exit_code == 0, result.output
+    shutil.rmtree(start / "scenes_out")
+    synth, where = start / "scenes_out" / "synth", tmp_path / "moved" / "config.toml"
+    for args in (("report", where.parent, "--out", "r"), ("viz", where.parent, "--html", "a.html")):
+        line = assert_user_error(semial_cli(*args), f"scene {synth} is not there")
+        assert line.endswith(f"back at that path, or set scene in {where} to where it is now")
+    assert not (elsewhere / "r").exists() and not (elsewhere / "a.html").exists()
 
 
 @pytest.mark.parametrize("damaged", ["paths/mission_00.npz", "state.json"])
@@ -236,3 +270,33 @@ def test_print_config_shows_the_resolved_config_and_touches_nothing(tmp_path):
     assert semial_cli("campaign", "--print-config").exit_code == 0  # no --out needed
     missing = semial_cli("campaign", "--preset", "smoke")
     assert missing.exit_code == 2 and "--out" in missing.output
+
+
+# --- status -------------------------------------------------------------------------------
+def test_status_says_stopped_for_a_run_whose_process_is_gone(run, tmp_path):
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], text=True,
+                          capture_output=True, check=True)  # fmt: skip
+    sweep = tmp_path / "sweep"
+    for name, pid in (("a", int(gone.stdout)), ("b", None)):
+        shutil.copytree(run, sweep / name)
+        status = {"phase": "training", "mission": 1, "missions_done": 1, "missions_total": 2}
+        status.update(since="2026-01-01T10:00:00+00:00", detail="epoch 3", eta_s=120)
+        if pid is not None:
+            status.update(pid=pid, host=socket.gethostname(), heartbeat=status["since"])
+        (sweep / name / "status.json").write_text(json.dumps(status))
+    result = semial_cli("status", sweep)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == [
+        f"{sweep / 'a'}: stopped, 1/2 missions, its process {gone.stdout.strip()} is no longer "
+        f"running (last: training), since 2026-01-01T10:00:00+00:00; resume: semial campaign "
+        f"--resume --out {sweep / 'a'}",
+        f"{sweep / 'b'}: training (mission 1), 1/2 missions, epoch 3, 2 min left, since "
+        "2026-01-01T10:00:00+00:00",  # written by a semial before the heartbeat: as it says
+    ]
+    assert semial_cli("status", run).stdout.startswith(f"{run}: no status.json yet")
+    assert semial_cli("status", tmp_path / "nothing").exit_code == 2
