@@ -6,7 +6,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: demo test test-full lint docs bench clean
 
-$(STAMP): pyproject.toml scripts/setup_env.sh
+$(STAMP): pyproject.toml scripts/setup_env.sh $(wildcard requirements/py3*.txt)
 	bash scripts/setup_env.sh $(VENV)
 	touch $(STAMP)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create the virtual environment and install semial with its pinned dependencies.
+# Create the virtual environment and install semial with its locked dependencies.
 # open3d needs the system library libusb-1.0-0: install it as root, or say how.
 set -euo pipefail
 venv=${1:-.venv}
@@ -16,6 +16,15 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
 fi
 
 python3 -m venv "$venv"
-# torch first and pinned: the CPU build lies on local disk; an unpinned torch pulls CUDA.
-"$venv/bin/python" -m pip install -q torch==2.13.0
-"$venv/bin/python" -m pip install -q -e '.[dev]'
+# requirements/py3XX.txt (pip-compile) locks every version for that Python: the same
+# install on every machine, torch 2.13.0+cpu from local disk (or the CPU index) included.
+lock=requirements/py$("$venv/bin/python" -c 'import sys; print("%d%d" % sys.version_info[:2])').txt
+if [ -f "$lock" ]; then
+  "$venv/bin/python" -m pip install -q -r "$lock" -e '.[dev]'
+else
+  # No lock for this Python: the ranges of pyproject.toml. torch first and pinned: the CPU
+  # build lies on local disk for Python 3.11 only; an unpinned torch pulls CUDA.
+  echo "No $lock: installing from the ranges of pyproject.toml" >&2
+  "$venv/bin/python" -m pip install -q torch==2.13.0
+  "$venv/bin/python" -m pip install -q -e '.[dev]'
+fi

@@ -22,9 +22,18 @@ class UnreadableCloud(ValueError):
     """A file that is not valid LAS/LAZ (the message names it)."""
 
 
+def _import_laspy():
+    """The laspy module, or an ImportError that names the extra to install."""
+    try:
+        import laspy
+    except ImportError as err:
+        raise ImportError(f"LAS/LAZ clouds need laspy ({err}); pip install 'semial[las]'") from err
+    return laspy
+
+
 def _unreadable() -> tuple[type[BaseException], ...]:
     """The errors laspy and lazrs raise on a file that is not valid LAS/LAZ."""
-    import laspy
+    laspy = _import_laspy()
 
     errors: tuple[type[BaseException], ...] = (
         laspy.errors.LaspyException,
@@ -45,7 +54,7 @@ def read_las_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
     """xyz (N, 3) float64 source CRS metres, codes (N,) uint8 ASPRS classes and rgb (N, 3)
     uint8 scaled to 8 bits (None: the points have no colours) of one LAS/LAZ file;
     UnreadableCloud naming it where it cannot be read."""
-    import laspy
+    laspy = _import_laspy()
 
     try:
         las = laspy.read(path)

@@ -173,11 +173,23 @@ def _check_points(name: str, points: np.ndarray, min_count: int = 1) -> np.ndarr
 
 
 # --- meshcat glue ------------------------------------------------------------------------------
+def _import_meshcat():
+    """The meshcat module, or an ImportError that names the extra to install."""
+    try:
+        import meshcat
+        import meshcat.geometry
+    except ImportError as err:
+        raise ImportError(
+            f"the 3D viewer needs meshcat ({err}); pip install 'semial[viz]'"
+        ) from err
+    return meshcat
+
+
 @cache
 def _meshcat_types():
     """meshcat classes that 0.3.2 lacks: a textured mesh (uv attribute), uint8 point colours
     and a camera with a position. Built on first use so that importing sim3d.viz is cheap."""
-    import meshcat.geometry as g
+    g = _import_meshcat().geometry
 
     def pack(x: np.ndarray, normalized: bool = False) -> dict:
         packed = g.pack_numpy_array(x)
@@ -234,8 +246,7 @@ class SceneViewer:
         import contextlib
         import io
 
-        import meshcat
-
+        meshcat = _import_meshcat()
         self._types = _meshcat_types()
         with contextlib.redirect_stdout(io.StringIO()) if quiet else contextlib.nullcontext():
             self._vis = meshcat.Visualizer(zmq_url=zmq_url)

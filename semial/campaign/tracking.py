@@ -413,8 +413,13 @@ class TensorBoardLog(CampaignCallback):
         """Optimizer steps of the re-trainings logged before the next mission's."""
 
     def on_start(self, config, classes, first_mission) -> None:
-        from torch.utils.tensorboard import SummaryWriter
-        from torch.utils.tensorboard.summary import hparams
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            from torch.utils.tensorboard.summary import hparams
+        except ImportError as err:
+            raise ImportError(
+                f"TensorBoard logging needs TensorBoard ({err}); pip install 'semial[tensorboard]'"
+            ) from err
 
         self.classes = classes
         try:

@@ -426,7 +426,10 @@ def _extends(spec: SweepSpec, stored: dict, out: Path) -> bool:
 
 
 def _start_ray(address: str | None, console: Console):
-    import ray
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError(f"sweeps on Ray need Ray ({err}); pip install 'semial[ray]'") from err
 
     # Trials inherit where caches and recipes are, and one OpenBLAS thread each.
     env = {k: os.environ[k] for k in ("SEMIAL_CACHE", "SEMIAL_SCENES") if k in os.environ}
