@@ -14,6 +14,7 @@ nav:
       - Your own data: how-to/own-data.md
       - Sweeps: how-to/sweeps.md
       - Extending semial: how-to/extend.md
+      - Python versions and the lock: how-to/python-versions.md
   - API reference:
       - sim3d: api/sim3d.md
       - semial.campaign: api/campaign.md
