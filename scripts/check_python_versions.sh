@@ -36,11 +36,11 @@ SUBSET=(
 )
 IMPORTS="open3d, ompl.base, ray, meshcat, laspy, lazrs, rasterio, numba, torch, tensorboard, semial.cli"
 
-find_python() {  # python3.X on PATH, else under pyenv
+find_python() {  # under pyenv, else python3.X on PATH (a pyenv shim may not run: try it)
   local exe
-  exe=$(command -v "python$1" 2>/dev/null) && { echo "$exe"; return; }
-  for exe in "${PYENV_ROOT:-$HOME/.pyenv}/versions/$1".*/bin/python; do
-    [ -x "$exe" ] && { echo "$exe"; return; }
+  for exe in "${PYENV_ROOT:-$HOME/.pyenv}/versions/$1".*/bin/python \
+    "$(command -v "python$1" 2>/dev/null)"; do
+    [ -x "$exe" ] && "$exe" -c pass 2>/dev/null && { echo "$exe"; return; }
   done
   return 1
 }
