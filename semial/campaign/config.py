@@ -508,6 +508,12 @@ _STUDY = CampaignConfig(
         # steps, 150 passes), 40 / 160 / 320 views score 0.644 / 0.697 / 0.735.
         validate_every_passes=2.0,
         budget_passes=150.0,
+        # The best validation since the last rate drop, not of the whole run (issue 44, the
+        # world gate's third run, docs/results/world/): on 8 held-out views one lucky
+        # validation at the peak rate was kept over every converged one (test 0.527 against
+        # 0.641 for the same run's last plateau); over the 8 other trainings where the two
+        # rules differ, +0.004 [+0.000, +0.007] test mIoU, so the pre-registered rule took it.
+        keep="last_plateau",
         # A deviation from the reference's plain cross entropy: at this scale (200 px, the
         # half-width network, <= 400 steps) cars and clutter are barely learned without it
         # (IoU 0.11 and 0.01 after 400 steps on 64 dense images), which caps the mIoU near
