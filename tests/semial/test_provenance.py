@@ -60,10 +60,12 @@ def test_provenance_is_plain_data_from_the_metadata():
     assert got["python"] == "{}.{}.{}".format(*sys.version_info[:3])
     assert list(got["dependencies"]) == list(KEY_DEPENDENCIES)
     assert got["dependencies"]["numpy"] == np.__version__
-    # The environment `make` builds holds the pinned versions (torch adds a local "+cpu").
-    pins = dict(d.split("==") for d in PYPROJECT["dependencies"])
-    for name, version in got["dependencies"].items():
-        assert version.split("+")[0] == pins[name], name
+    # The environment `make` builds on Python 3.11 holds the lock's versions.
+    if sys.version_info[:2] == (3, 11):
+        lock = (REPO / "requirements" / "py311.txt").read_text().splitlines()
+        pins = dict(line.split("==") for line in lock if "==" in line and line[0] != " ")
+        for name, version in got["dependencies"].items():
+            assert version == pins[name], name
 
 
 def test_a_missing_distribution_is_none(monkeypatch):
